@@ -11,6 +11,12 @@ safe: every goal it receives has already passed `controller/safety.py`. Backends
 Lifecycle: ``open()`` once (connect, configure, torque on), then per tick ``advance(t_s)``,
 ``read_state()``, ``write_goals(angles)``; at the end ``hold()`` or ``relax()`` (the rig's
 ``on_stop``), then ``close()``. Use it as a context manager so ``close()`` runs on every exit path.
+
+Per-joint torque (the live desk's teach mode): ``torque(joints, on)`` with a (J,) bool mask.
+Torque on a joint means: goal = its present angle first, then torque on, so it holds where the
+hand left it rather than jumping back to a stale goal. ``torque_mask`` is (J,) bool, True where
+torque is on. Goals written to a torque-off joint are stored, as a real Dynamixel stores them;
+the caller keeps them at the present angle (the live controller does).
 """
 
 from __future__ import annotations
@@ -85,6 +91,25 @@ class Backend(abc.ABC):
 
     stopped_with: str | None = None  # "hold" / "relax" once `stop` has applied it
 
+    def torque(self, joints, on: bool) -> None:
+        """Torque on/off for the joints where the (J,) bool mask `joints` is True; the others keep theirs.
+
+        The default serves backends without per-servo torque: a mask of every joint is
+        `hold()` / `relax()`; any other mask raises BackendError.
+        """
+        mask = joint_mask(joints, self.rig.n_joints)
+        if not mask.any():
+            return
+        if not mask.all():
+            raise BackendError(f"the {self.name} backend has no per-joint torque; "
+                               f"turn every joint's torque {'on' if on else 'off'} at once")
+        self.hold() if on else self.relax()
+
+    @property
+    def torque_mask(self) -> np.ndarray:
+        """(J,) bool, True where torque is on (all or nothing for backends without per-joint torque)."""
+        return np.full(self.rig.n_joints, bool(getattr(self, "torque_on", False)))
+
     def stop(self, on_stop: str) -> None:
         """Apply the rig's `on_stop` state: "hold" or "relax"."""
         if on_stop == "relax":
@@ -101,6 +126,21 @@ class Backend(abc.ABC):
         self.close()
 
 
+def joint_mask(joints, n_joints: int) -> np.ndarray:
+    """A (J,) bool mask from a mask or from joint indices; ValueError on a wrong shape or index."""
+    arr = np.asarray(joints)
+    if arr.dtype == bool:
+        if arr.shape != (n_joints,):
+            raise ValueError(f"a joint mask must have shape ({n_joints},), got {arr.shape}")
+        return arr.copy()
+    idx = arr.astype(int).ravel()
+    if ((idx < 0) | (idx >= n_joints)).any():
+        raise ValueError(f"joint indices must be 0..{n_joints - 1}, got {idx.tolist()}")
+    mask = np.zeros(n_joints, dtype=bool)
+    mask[idx] = True
+    return mask
+
+
 class DryBackend(Backend):
     """No hardware: every goal is reached at once. Records what it was told, for tests and logs."""
 
@@ -109,28 +149,44 @@ class DryBackend(Backend):
     def __init__(self, rig: Rig, start=None):
         super().__init__(rig)
         self.position = np.zeros(rig.n_joints) if start is None else np.array(start, dtype=float)
-        self.torque_on = False
+        self._torque = np.zeros(rig.n_joints, dtype=bool)
         self.events: list[str] = []
         self.goals_written = 0
 
+    @property
+    def torque_on(self) -> bool:
+        return bool(self._torque.all())
+
+    @property
+    def torque_mask(self) -> np.ndarray:
+        return self._torque.copy()
+
     def open(self) -> None:
-        self.torque_on = True
+        self._torque[:] = True
         self.events.append("open")
 
     def read_state(self) -> ServoState:
         return ServoState(position=self.position.copy(), velocity=None)
 
     def write_goals(self, angles) -> None:
-        self.position = np.array(angles, dtype=float)
+        # A torque-off joint stays where it is (the hand holds it), as a limp servo does.
+        angles = np.array(angles, dtype=float)
+        self.position = np.where(self._torque, angles, self.position)
         self.goals_written += 1
 
     def hold(self) -> None:
-        self.torque_on = True
+        self._torque[:] = True
         self.events.append("hold")
 
     def relax(self) -> None:
-        self.torque_on = False
+        self._torque[:] = False
         self.events.append("relax")
+
+    def torque(self, joints, on: bool) -> None:
+        mask = joint_mask(joints, self.rig.n_joints)
+        self._torque[mask] = bool(on)
+        self.events.append(f"torque {'on' if on else 'off'} " +
+                           ",".join(self.rig.joint_names[j] for j in np.flatnonzero(mask)))
 
     def close(self) -> None:
         if "close" not in self.events:

@@ -19,10 +19,15 @@ acceleration) before `backend.write_goals`, whatever input set them. Rules, in o
 - ``stop()``: applies the rig's ``on_stop`` (hold / relax) at once, with no braking (it is the
   emergency stop), and ignores inputs (counted in ``ignored``) until ``resume()``, which turns
   torque on, restarts from the present pose and accepts inputs again.
-- ``torque(joint, on)``: the `Backend` contract has no per-joint torque, so this acts on ALL joints
-  (``relax()`` / ``hold()``) whatever `joint` names; ``torque(None, on)`` says so explicitly. While
-  torque is off, the controller writes no goals and ignores joint inputs; torque on restarts from
-  the present pose (the puppet may have been moved by hand).
+- ``torque(joints, on)``: per joint (a name, a list of names, or None for every joint) through
+  ``Backend.torque``. A torque-off ("limp") joint takes no inputs (counted in ``ignored``), pose
+  moves and shows leave it alone, and its command follows its present angle, so torque on holds it
+  where the hand left it and restarts its limiter there, at rest. With every joint limp the mode
+  is ``limp`` and no goals are written at all.
+- ``play(name | Show)``: a show through the same limits: soft start to its first frame, then its
+  frames at the control rate as targets; any joint input or pose cancels it where it has got to.
+- ``start_take()`` / ``end_take()``: teach mode's recording: the present angles of every tick
+  between them, (t_s (N,), angles (N, J) rad), for `controller.teach` to thin into keys.
 
 Threads: input methods may be called from any thread (the OSC server, a MIDI callback); they take
 a lock for the target state only. Backend calls happen on the tick thread and in `stop` /
@@ -67,6 +72,9 @@ class LiveState:
     alarms: dict[str, str] = field(default_factory=dict)
     watchdog: bool = False
     pose_moving: bool = False
+    limp: np.ndarray | None = None  # (J,) bool, torque off
+    playing: str = ""  # "pose" / a show's name, while one moves the puppet
+    recording: bool = False
     ticks: int = 0
     late_ticks: int = 0
     skipped_ticks: int = 0
@@ -113,7 +121,12 @@ class LiveController:
         self._present = np.zeros(n)
         self._targets = np.zeros(n)
         self._pending_pose: np.ndarray | None = None
+        self._pending_show: np.ndarray | None = None
         self._profile: np.ndarray | None = None
+        self._profile_what = self._show_name = ""
+        self._limp = np.zeros(n, dtype=bool)
+        self._take: list | None = None
+        self.shows: dict[str, object] = {}
         self._profile_i = 0
         self._mode = LIVE
         self._watchdog = False
@@ -170,7 +183,9 @@ class LiveController:
                 self._limiter.reset(present)
             self._targets = np.clip(present, self.limits.lower, self.limits.upper)
             self._pending_pose = None
+            self._pending_show = None
             self._profile = None
+            self._limp[:] = False
             self._watchdog = False
 
     # --- inputs (any thread) ----------------------------------------------------------
@@ -202,11 +217,15 @@ class LiveController:
             if not math.isfinite(rad):
                 self._counts["rejected"] += 1
                 return False
+            if self._limp[j]:  # the hand has it
+                self._counts["ignored"] += 1
+                return False
             if not self._accept():
                 return False
             if self._profile is not None:  # a slider takes over from a pose move where it has got to
                 self._profile = None
             self._pending_pose = None
+            self._pending_show = None
             self._targets[j] = min(max(rad, self.limits.lower[j]), self.limits.upper[j])
             return True
 
@@ -220,6 +239,26 @@ class LiveController:
             if not self._accept():
                 return False
             self._pending_pose = goal
+            self._pending_show = None
+            return True
+
+    def play(self, show) -> bool:
+        """Play a show (a name in `shows`, or a `controller.show.Show` of this rig) from its start.
+
+        Its frames are sampled at the control rate now; the soft start takes the puppet to the first.
+        """
+        if isinstance(show, str):
+            if show not in self.shows:
+                raise KeyError(f"no show {show!r} (shows: {', '.join(self.shows) or 'none; give --show'})")
+            show = self.shows[show]
+        if show.rig.joint_names != self.rig.joint_names:
+            raise ValueError(f"show {show.name!r} is for rig {show.rig.name!r}, not {self.rig.name!r}")
+        frames = show.sample(np.arange(int(round(show.duration / self.dt)) + 1) * self.dt)
+        with self._lock:
+            if not self._accept():
+                return False
+            self._pending_show, self._show_name = frames, show.name
+            self._pending_pose = None
             return True
 
     def _pose_angles(self, pose) -> np.ndarray:
@@ -238,12 +277,23 @@ class LiveController:
             raise ValueError(f"a pose of angles must have shape ({n},) radians, got {goal.shape}")
         return goal
 
+    def hold_inputs(self, reason: str) -> None:
+        """Hold now, as the watchdog does (brake to rest where each joint can), ending any pose move or show.
+
+        For an input that is known to be gone (the last desk page closed) rather than only silent.
+        """
+        with self._lock:
+            self._pending_pose = self._pending_show = self._profile = None
+            self._last_input_t = -math.inf
+        log.info("live: %s: holding", reason)
+
     def stop(self) -> None:
         """Apply the rig's on_stop now and ignore inputs until `resume()`."""
         with self._io_lock:
             with self._lock:
                 self._mode = STOPPED
                 self._pending_pose = None
+                self._pending_show = None
                 self._profile = None
             if self._opened:
                 self.backend.stop(self.rig.on_stop)
@@ -259,28 +309,67 @@ class LiveController:
                 self._mode = LIVE
                 self._last_input_t = self.clock.now()
 
-    def torque(self, joint: str | None, on: bool) -> None:
-        """Torque on/off. The Backend contract has no per-joint torque: this acts on ALL joints."""
-        if joint is not None:
-            self.joint_index(joint)
-            log.warning("live: torque(%s): the backend has no per-joint torque; applied to all joints", joint)
+    def _joint_mask(self, joints) -> np.ndarray:
+        """(J,) bool from None (every joint), a joint name, or names."""
+        if joints is None:
+            return np.ones(self.rig.n_joints, dtype=bool)
+        names = [joints] if isinstance(joints, str) else list(joints)
+        mask = np.zeros(self.rig.n_joints, dtype=bool)
+        mask[[self.joint_index(n) for n in names]] = True
+        return mask
+
+    def torque(self, joints, on: bool) -> None:
+        """Torque on/off for a joint, some joints (names) or every joint (None). See the module rules."""
+        mask = self._joint_mask(joints)
         with self._io_lock:
             if not self._opened:
                 return
+            self.backend.torque(mask, on)
             if on:
-                self.backend.hold()
-                if self._mode == LIMP:  # a stop stays a stop until resume()
-                    self._restart_from(np.array(self.backend.read_state().position, dtype=float))
-                    with self._lock:
-                        self._mode = LIVE
-                        self._last_input_t = self.clock.now()
+                present = np.array(self.backend.read_state().position, dtype=float)
+                self._wake(mask, present)
             else:
-                self.backend.relax()
                 with self._lock:
-                    if self._mode == LIVE:
+                    self._limp |= mask
+                    self._pending_pose = self._pending_show = self._profile = None
+                    if self._limp.all() and self._mode == LIVE:
                         self._mode = LIMP
-                    self._pending_pose = None
-                    self._profile = None
+
+    def _wake(self, mask: np.ndarray, present: np.ndarray) -> None:
+        """Torque came on for `mask`: restart those joints at `present`, at rest."""
+        with self._lock:
+            lim = self._limiter
+            at = np.where(mask & np.isfinite(present), present, lim.position)
+            lim.reset_joints(mask, at)
+            self._targets[mask] = np.clip(at, self.limits.lower, self.limits.upper)[mask]
+            self._limp &= ~mask
+            if self._mode == LIMP:  # a stop stays a stop until resume()
+                self._mode = LIVE
+                self._last_input_t = self.clock.now()
+
+    @property
+    def limp(self) -> np.ndarray:
+        """(J,) bool: joints with torque off."""
+        with self._lock:
+            return self._limp.copy()
+
+    # --- teach: a take of the present angles at the control rate ------------------------------
+    def start_take(self) -> None:
+        with self._lock:
+            self._take = []
+
+    def end_take(self) -> tuple[np.ndarray, np.ndarray]:
+        """The take since `start_take`: (t_s (N,) from its first tick, angles (N, J) rad)."""
+        with self._lock:
+            take, self._take = self._take or [], None
+        if not take:
+            return np.zeros(0), np.zeros((0, self.rig.n_joints))
+        t = np.array([row[0] for row in take])
+        return t - t[0], np.array([row[1] for row in take])
+
+    @property
+    def recording(self) -> bool:
+        return self._take is not None
 
     def state(self) -> LiveState:
         with self._lock:
@@ -289,7 +378,9 @@ class LiveController:
             return LiveState(t_s=self.clock.now() - self._t0, mode=self._mode, present=self._present.copy(),
                              command=command, target=self._targets.copy(), alarms=dict(self._alarms),
                              watchdog=self._watchdog, pose_moving=self._profile is not None or
-                             self._pending_pose is not None, fault=self.fault, **self._counts)
+                             self._pending_pose is not None or self._pending_show is not None,
+                             limp=self._limp.copy(), playing=self._profile_what if self._profile is not None
+                             else "", recording=self._take is not None, fault=self.fault, **self._counts)
 
     # --- the loop ---------------------------------------------------------------------
     def _next_target(self, now: float) -> np.ndarray:
@@ -297,11 +388,18 @@ class LiveController:
         lim = self._limiter
         with self._lock:
             if self._pending_pose is not None:
-                goal = np.where(np.isnan(self._pending_pose), self._targets, self._pending_pose)
+                goal = np.where(np.isnan(self._pending_pose) | self._limp, self._targets, self._pending_pose)
                 self._profile = soft_start(lim.position, goal, self.limits, self.dt,
                                            speed_fraction=self.soft_start_fraction)
-                self._profile_i = 0
+                self._profile_i, self._profile_what = 0, "pose"
                 self._pending_pose = None
+            if self._pending_show is not None:
+                frames = np.where(self._limp, self._targets, self._pending_show)
+                lead = soft_start(lim.position, frames[0], self.limits, self.dt,
+                                  speed_fraction=self.soft_start_fraction)
+                self._profile = np.concatenate([lead, frames])
+                self._profile_i, self._profile_what = 0, self._show_name
+                self._pending_show = None
             if self._profile is not None:
                 self._targets = self._profile[self._profile_i].copy()
                 self._profile_i += 1
@@ -328,12 +426,19 @@ class LiveController:
             alarms = {j.name: e for j, e in zip(self.rig.joints, state.errors) if e}
             if self._mode == LIVE:
                 target = self._next_target(now)
+                limp = self._limp
+                if limp.any():  # the hand has these: their stream restarts where they are, every tick
+                    at = np.where(limp & np.isfinite(present), present, self._limiter.position)
+                    self._limiter.reset_joints(limp, at)
+                    target = np.where(limp, at, target)
                 command = self._limiter.step(target)
                 self.backend.write_goals(command)
             else:  # stopped or limp: nothing is written; follow the servos so a restart starts where they are
                 self._limiter.reset(np.where(np.isfinite(present), present, self._limiter.position))
         with self._lock:
             self._present = present
+            if self._take is not None:
+                self._take.append((now, present.copy()))
             for name, err in alarms.items():
                 if self._alarms.get(name) != err:
                     log.warning("live: joint %s: %s", name, err)

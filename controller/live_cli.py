@@ -1,4 +1,8 @@
-"""`puppetrig live RIG`: the live controller with OSC (and optionally MIDI) inputs and a status line."""
+"""`puppetrig live RIG`: the live desk (a web page), OSC and MIDI inputs, and a status line.
+
+All of them drive one `LiveController`, so every command passes the same safety layer. The desk
+is served on --host:--http-port (viser); the same token guards the desk and OSC.
+"""
 
 from __future__ import annotations
 
@@ -12,19 +16,27 @@ STATUS_EVERY_S = 1.0
 
 def add_live_parser(sub) -> None:
     live = sub.add_parser(
-        "live", help="puppeteer a rig live over OSC / MIDI",
-        description="Puppeteer a rig live: joint targets from OSC (/puppetrig/joint/<name> <deg>, "
-                    "/puppetrig/pose <name>, /puppetrig/stop, /puppetrig/resume) and MIDI control change, "
-                    "every tick through the safety limits. With no input for --input-timeout seconds the "
+        "live", help="puppeteer a rig live: a browser desk, OSC and MIDI",
+        description="Puppeteer a rig live: a desk in the browser (sliders, the skinned shell, poses, STOP, "
+                    "torque per joint, alarms, teach mode) at http://HOST:HTTP_PORT/, joint targets from OSC "
+                    "(/puppetrig/joint/<name> <deg>, /puppetrig/pose <name>, /puppetrig/play <show>, "
+                    "/puppetrig/stop, /puppetrig/resume) and MIDI control change, every tick through the "
+                    "safety limits. With no input for --input-timeout seconds, or no desk page open, the "
                     "puppet holds. Ctrl-C or SIGTERM applies the rig's on_stop (exit 130 / 143).")
     live.add_argument("rig", help="the rig YAML file")
     add_backend_arguments(live)
-    live.add_argument("--show", help="a show file whose poses /puppetrig/pose may name")
+    live.add_argument("--show", metavar="FILE",
+                      help="a show file: its poses and the show itself are offered on the desk and to OSC; "
+                           "teach mode saves into it (created on the first save; the old one kept as FILE.bak)")
+    live.add_argument("--http-port", type=int, default=8080,
+                      help="the desk's port (default 8080; 0: any free port; the next free one if taken)")
+    live.add_argument("--no-desk", action="store_true", help="no web desk: OSC and MIDI only")
     live.add_argument("--osc-port", type=int, default=9000, help="UDP port for OSC (default 9000; 0: any free)")
     live.add_argument("--host", default="127.0.0.1",
                       help="address to listen on (default 127.0.0.1); any other host without --token gets a "
                            "generated token, printed at start")
-    live.add_argument("--token", help="every OSC message must carry this string as its first argument")
+    live.add_argument("--token", help="required on every desk page load and websocket (?token=...) and as every "
+                                      "OSC message's first argument")
     live.add_argument("--input-timeout", type=float, default=0.5, metavar="S",
                       help="hold the present pose after S seconds without input (default 0.5)")
     live.add_argument("--midi-map", metavar="FILE", help="YAML map of MIDI control changes onto joints")
@@ -47,24 +59,32 @@ def cmd_live(args) -> int:
     rig = load_rig(args.rig)
     if rig.n_joints == 0:
         raise ConfigError([f"{rig.path.name}: bones: the rig has no joints, so there is nothing to move"])
-    if not 0 <= args.osc_port <= 65535:
-        raise ConfigError([f"--osc-port: {args.osc_port} must be 0..65535"])
+    for flag, port in (("--osc-port", args.osc_port), ("--http-port", args.http_port)):
+        if not 0 <= port <= 65535:
+            raise ConfigError([f"{flag}: {port} must be 0..65535"])
     if not args.input_timeout > 0:
         raise ConfigError([f"--input-timeout: {args.input_timeout:g} must be a positive number of seconds"])
     if args.midi_in and not args.midi_map:
         raise ConfigError(["--midi-in: needs --midi-map FILE to know which control moves which joint"])
-    poses = load_show(args.show, rig=rig).poses if args.show else {}
+    from pathlib import Path
+
+    shows = {}
+    if args.show and (Path(args.show).exists() or args.no_desk):
+        show = load_show(args.show, rig=rig)
+        shows[show.name] = show
+    poses = dict(next(iter(shows.values())).poses) if shows else {}
     midi_map = load_midi_map(args.midi_map, rig) if args.midi_map else None
     token = args.token
     if token is None and args.host not in LOOPBACK_HOSTS:
         token = secrets.token_urlsafe(12)
-        print(f"live: listening on {args.host}, which is not loopback: OSC token {token} "
-              "(send it as every message's first argument)", flush=True)
+        print(f"live: listening on {args.host}, which is not loopback: token {token} "
+              "(in the desk's URL, and as every OSC message's first argument)", flush=True)
 
     backend = make_backend(args.backend, rig, port=args.port, baudrate=args.baud)
     controller = LiveController(rig, backend, input_timeout_s=args.input_timeout, poses=poses)
+    controller.shows.update(shows)
     osc = OscInput(controller, host=args.host, port=args.osc_port, token=token)
-    midi_port = None
+    midi_port = desk = None
     signals = StopSignals()
     try:
         with signals:
@@ -77,6 +97,12 @@ def cmd_live(args) -> int:
             if args.midi_in:
                 midi_port = open_midi_input(args.midi_in, controller, midi_map)
             controller.start()
+            if not args.no_desk:
+                from .desk import Desk
+
+                desk = Desk(controller, host=args.host, port=args.http_port, token=token,
+                            show_path=args.show).start()
+                print(f"live {rig.name}: desk at {desk.url}", flush=True)
             print(f"live {rig.name}: {args.backend} at {rig.control_rate_hz:g} Hz; OSC on {args.host}:{osc.port}"
                   f"{' (token required)' if token else ''}; Ctrl-C stops", flush=True)
             next_status = time.monotonic() + STATUS_EVERY_S
@@ -86,6 +112,8 @@ def cmd_live(args) -> int:
                     next_status += STATUS_EVERY_S
                     print(status_line(controller, osc), flush=True)
     finally:
+        if desk is not None:
+            desk.close()
         if midi_port is not None:
             midi_port.close()
         osc.close()

@@ -6,7 +6,7 @@ OSC addresses (arguments after the token, when one is set):
     /puppetrig/pose <name>           move to a pose of the --show file (soft start)
     /puppetrig/stop                  the rig's on_stop now; inputs ignored until /puppetrig/resume
     /puppetrig/resume                accept inputs again from the present pose
-    /puppetrig/play <show>           not yet: logged and counted in ``not_yet``
+    /puppetrig/play <show>           play a show of the --show file by its name (soft start first)
 
 Token rule: when a token is set, EVERY message must carry it as its first argument, a string equal
 to the token; it is stripped before the address's own arguments are read. A message without it, or
@@ -52,7 +52,7 @@ class OscInput:
 
     `handle(address, *args) -> bool` is the whole routing, callable without a socket. Counters:
     ``handled``, ``refused`` (token), ``bad`` (unknown address, wrong arguments, unknown joint/pose),
-    ``not_yet`` (/puppetrig/play).
+    and ``not_yet`` (kept for callers that read it; always 0 now that /puppetrig/play is served).
     """
 
     def __init__(self, controller, host: str = "127.0.0.1", port: int = 9000, token: str | None = None):
@@ -90,9 +90,8 @@ class OscInput:
                 c.stop()
             elif what == "resume" and not args:
                 c.resume()
-            elif what == "play":
-                log.warning("osc: /puppetrig/play is not implemented yet; ignored")
-                return self._count("not_yet")
+            elif what == "play" and len(args) == 1 and isinstance(args[0], str):
+                c.play(args[0])
             else:
                 return self._bad(address, f"unknown address or arguments {args!r}")
         except KeyError as exc:  # unknown joint or pose: the message is wrong, the server goes on

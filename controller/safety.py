@@ -268,6 +268,18 @@ class Limiter:
         self._seen = np.zeros(n, dtype=bool)  # joints that have had a finite target
         self._seen_all = False
 
+    def reset_joints(self, joints, position) -> None:
+        """Restart only the masked joints (J,) bool at ``position`` (J,) rad, at rest; the others go on.
+
+        For a joint whose torque was off (moved by hand): its stream restarts where the hand left it.
+        """
+        mask = np.asarray(joints, dtype=bool)
+        pos = _as_vector(position, self._n, "Limiter position")
+        self._p = np.where(mask, pos, self._p)
+        self._s = np.where(mask, 0.0, self._s)
+        self._tgt = np.where(mask, pos, self._tgt)
+        self._st = np.where(mask, 0.0, self._st)
+
     @property
     def position(self) -> np.ndarray:
         """(J,) rad, the last command (read-only)."""

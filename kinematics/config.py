@@ -36,7 +36,12 @@ def field_path(loc: Iterable[Any]) -> str:
     return out or "(top level)"
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
+# libyaml's parser when PyYAML was built with it: a 10-minute recorded take is ~40k keys, which
+# the pure-Python parser takes seconds over. Same safe constructors either way.
+_SafeBase = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _UniqueKeyLoader(_SafeBase):
     """SafeLoader that refuses a key written twice in one mapping.
 
     PyYAML silently keeps the last of two equal keys; a puppeteer who pasted a second
@@ -53,7 +58,7 @@ class _UniqueKeyLoader(yaml.SafeLoader):
                     problem_mark=key_node.start_mark,
                 )
             seen[key] = key_node.start_mark.line
-        return super().construct_mapping(node, deep=deep)
+        return yaml.constructor.SafeConstructor.construct_mapping(self, node, deep=deep)
 
 
 def load_yaml(path: str | Path) -> Any:

@@ -8,10 +8,11 @@ Time: ``advance(t_s)`` steps the physics a whole number of `TIMESTEP_S` steps, t
 ``data.time`` to ``t_s`` (a 100 Hz tick is 5 steps at 500 Hz). Steps are counted, not summed, so a long
 show does not drift.
 
-Torque off: ``relax()`` disables actuation (``mjDSBL_ACTUATION``: actuator forces are 0) and drops the
-joints' motor damping (the back-EMF slope, which an open H-bridge does not apply); gear friction and
-rotor inertia stay. ``hold()`` turns both back on with the goal at the present angles. ``write_goals``
-while relaxed only stores the goal, as a real Dynamixel does with torque off.
+Torque off, per joint (``torque(mask, on)``; ``relax()`` / ``hold()`` are every joint): the joint's
+position actuator gets kp = 0 (no force) and its motor damping goes (the back-EMF slope, which an
+open H-bridge does not apply); gear friction and rotor inertia stay. Torque on puts both back with
+the goal at the present angle. ``write_goals`` to a torque-off joint only stores the goal, as a real
+Dynamixel does with torque off.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import math
 
 import numpy as np
 
-from controller.backend import Backend, BackendError, ServoState
+from controller.backend import Backend, BackendError, ServoState, joint_mask
 from kinematics import Rig
 
 from .model import build_model, ensure_headless_gl
@@ -48,7 +49,7 @@ class SimBackend(Backend):
         self.start = start
         self.model = None
         self.data = None
-        self.torque_on = False
+        self._torque = np.zeros(rig.n_joints, dtype=bool)
         self._steps = 0
 
     # --- lifecycle -------------------------------------------------------------------
@@ -67,16 +68,25 @@ class SimBackend(Backend):
         self._ctrl_lo = self.model.actuator_ctrlrange[self._act_ids, 0].copy()
         self._ctrl_hi = self.model.actuator_ctrlrange[self._act_ids, 1].copy()
         self._motor_damping = self.model.dof_damping[self._dof_adr].copy()
+        self._kp = self.model.actuator_gainprm[self._act_ids, 0].copy()
+        self._torque = np.ones(self.rig.n_joints, dtype=bool)  # as compiled
         self._steps = 0
         self.data.qpos[self._qpos_adr] = self.start
         self.data.ctrl[self._act_ids] = np.clip(self.start, self._ctrl_lo, self._ctrl_hi)
-        self._set_torque(True)
         mujoco.mj_forward(self.model, self.data)
 
     def close(self) -> None:
         self.model = None
         self.data = None
-        self.torque_on = False
+        self._torque = np.zeros(self.rig.n_joints, dtype=bool)
+
+    @property
+    def torque_on(self) -> bool:
+        return bool(self.data is not None and self._torque.all())
+
+    @property
+    def torque_mask(self) -> np.ndarray:
+        return self._torque.copy() if self.data is not None else np.zeros(self.rig.n_joints, dtype=bool)
 
     def _live(self):
         if self.data is None:
@@ -110,23 +120,23 @@ class SimBackend(Backend):
     # --- end states ----------------------------------------------------------------------
     def hold(self) -> None:
         """Torque on, goal = the present angles (clipped to the joint range)."""
-        _, data = self._live()
-        data.ctrl[self._act_ids] = np.clip(data.qpos[self._qpos_adr], self._ctrl_lo, self._ctrl_hi)
-        self._set_torque(True)
+        self.torque(np.ones(self.rig.n_joints, dtype=bool), True)
 
     def relax(self) -> None:
         """Torque off: no actuator force, no motor damping; the puppet sags under gravity."""
-        self._live()
-        self._set_torque(False)
+        self.torque(np.ones(self.rig.n_joints, dtype=bool), False)
 
-    def _set_torque(self, on: bool) -> None:
+    def torque(self, joints, on: bool) -> None:
+        """Torque on/off for the masked joints; torque on holds each where it is now."""
         model, data = self._live()
-        flag = int(self._mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+        mask = joint_mask(joints, self.rig.n_joints)
+        act, dof = self._act_ids[mask], self._dof_adr[mask]
         if on:
-            model.opt.disableflags &= ~flag
-            model.dof_damping[self._dof_adr] = self._motor_damping
-        else:
-            model.opt.disableflags |= flag
-            model.dof_damping[self._dof_adr] = 0.0
-            data.actuator_force[:] = 0.0  # until the next step recomputes it
-        self.torque_on = on
+            data.ctrl[act] = np.clip(data.qpos[self._qpos_adr[mask]], self._ctrl_lo[mask], self._ctrl_hi[mask])
+        kp = self._kp[mask] if on else 0.0
+        model.actuator_gainprm[act, 0] = kp
+        model.actuator_biasprm[act, 1] = -kp
+        model.dof_damping[dof] = self._motor_damping[mask] if on else 0.0
+        if not on:
+            data.actuator_force[act] = 0.0  # until the next step recomputes it
+        self._torque[mask] = bool(on)

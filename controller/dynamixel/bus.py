@@ -47,7 +47,7 @@ import numpy as np
 
 from kinematics import Rig
 
-from ..backend import Backend, BackendError, ServoState
+from ..backend import Backend, BackendError, ServoState, joint_mask
 from ..servo_map import ServoMap
 from . import tables
 from .tables import CONTROL_TABLES, HardwareError, Item, OperatingMode
@@ -133,7 +133,15 @@ class DynamixelBackend(Backend):
         self._slow_index = 0
         self._present_ticks = np.zeros(rig.n_joints)
         self._slow: dict[Item, np.ndarray] = {}
-        self.torque_on = False
+        self._torque = np.zeros(rig.n_joints, dtype=bool)
+
+    @property
+    def torque_on(self) -> bool:
+        return bool(self._torque.all())
+
+    @property
+    def torque_mask(self) -> np.ndarray:
+        return self._torque.copy()
 
     # --- transactions ---------------------------------------------------------------
     def _call(self, fn, *args):
@@ -215,7 +223,7 @@ class DynamixelBackend(Backend):
         self._configure(self._present_ticks)
         self._sync_write(Item.GOAL_POSITION, np.rint(self._present_ticks).astype(int))
         self._sync_write(Item.TORQUE_ENABLE, [1] * len(self.ids))
-        self.torque_on = True
+        self._torque[:] = True
 
     def _check_servos(self) -> None:
         problems = []
@@ -385,13 +393,30 @@ class DynamixelBackend(Backend):
             return
         self._sync_write(Item.GOAL_POSITION, np.rint(self._present_ticks).astype(int))
         self._sync_write(Item.TORQUE_ENABLE, [1] * len(self.ids))
-        self.torque_on = True
+        self._torque[:] = True
 
     def relax(self) -> None:
         if self.port is None:
             return
         self._sync_write(Item.TORQUE_ENABLE, [0] * len(self.ids))
-        self.torque_on = False
+        self._torque[:] = False
+
+    def torque(self, joints, on: bool) -> None:
+        """Torque on/off per servo, acknowledged; torque on first sets the goal to the present position,
+        so a servo moved by hand holds there instead of driving back to its last goal."""
+        if self.port is None:
+            return
+        mask = joint_mask(joints, self.rig.n_joints)
+        for j in np.flatnonzero(mask):
+            if on:  # read now: the hand may have moved it since the last tick
+                present = self._read_one(j, Item.PRESENT_POSITION)
+                if present is None:
+                    raise BackendError(f"joint {self.rig.joints[j].name}: servo {self.ids[j]} did not report "
+                                       "its position; torque stays off")
+                self._present_ticks[j] = present
+                self._write(j, Item.GOAL_POSITION, int(np.rint(present)))
+            self._write(j, Item.TORQUE_ENABLE, int(bool(on)))
+            self._torque[j] = bool(on)
 
 
 def describe_hardware_error(bits: int) -> str:

@@ -15,7 +15,7 @@ from controller.backend import DryBackend
 from controller.live import LiveController
 from controller.live_inputs import OscInput, apply_midi, load_midi_map
 from controller.player import SimulatedClock, limits_of
-from controller.safety import check_commands, soft_start
+from controller.safety import Limits, check_commands, soft_start
 from controller.show import load_show
 from kinematics import ConfigError, load_rig
 
@@ -133,16 +133,73 @@ def test_watchdog_holds_after_the_timeout(rig):
     assert ctl.set_joint("wrist", 150.0) and not ctl.state().watchdog  # the next input clears it
 
 
-def test_torque_acts_on_all_joints(rig):
+def test_torque_off_one_joint_leaves_the_others_live(rig):
     ctl, backend = make(rig)
     ctl.torque("elbow", False)
+    assert backend.torque_mask.tolist() == [True, False, True] and ctl.state().mode == "live"
+    assert not ctl.set_joint("elbow", 10.0)  # the hand has it
+    assert ctl.set_joint("shoulder", 10.0)
+    backend.position = np.radians([0.0, 33.0, 0.0])  # the elbow moved by hand
+    ctl.run(max_ticks=200)
+    s = ctl.state()
+    assert math.degrees(s.command[0]) == pytest.approx(10.0, abs=1e-6)
+    assert math.degrees(s.command[1]) == pytest.approx(33.0, abs=1e-9)  # follows the hand
+    assert s.limp.tolist() == [False, True, False]
+    # Torque on: the elbow holds where the hand left it; a slider then moves it from there, limited.
+    ctl.torque("elbow", True)
+    assert backend.torque_mask.all()
+    on_at = len(backend.goals)
+    assert ctl.set_joint("elbow", 40.0)
+    ctl.run(max_ticks=1)
+    assert 33.0 < math.degrees(ctl.state().command[1]) < 33.1
+    ctl.run(max_ticks=200)
+    goals = np.array(backend.goals)
+    lim = limits_of(rig)
+    assert check_commands(goals[:, [0, 2]], Limits(*(getattr(lim, f)[[0, 2]] for f in ('lower', 'upper', 'max_speed', 'max_accel'))), rig.dt, np.zeros(2)) == []
+    assert check_commands(goals[on_at:], lim, rig.dt, goals[on_at - 1]) == []
+
+
+def test_torque_off_every_joint_is_limp_mode(rig):
+    ctl, backend = make(rig)
+    ctl.torque(None, False)
     assert not backend.torque_on and ctl.state().mode == "limp"
     assert not ctl.set_joint("elbow", 10.0)
+    written = backend.goals_written
     backend.position = np.radians([5.0, 6.0, 7.0])  # moved by hand while limp
     ctl.tick()
+    assert backend.goals_written == written  # nothing is written to a limp puppet
     ctl.torque(None, True)
     assert backend.torque_on and ctl.state().mode == "live"
     np.testing.assert_allclose(np.degrees(ctl.state().command), [5, 6, 7])
+
+
+def test_a_take_records_the_present_angles_every_tick(rig):
+    ctl, backend = make(rig)
+    ctl.torque("wrist", False)
+    ctl.start_take()
+    for k in range(50):
+        backend.position = np.radians([0.0, 0.0, k * 0.5])
+        ctl.tick()
+        ctl.clock.sleep_until(ctl.clock.now() + rig.dt)
+    t, angles = ctl.end_take()
+    assert angles.shape == (50, 3) and not ctl.recording
+    np.testing.assert_allclose(t, np.arange(50) * rig.dt, atol=1e-9)
+    np.testing.assert_allclose(np.degrees(angles[:, 2]), np.arange(50) * 0.5)
+
+
+def test_play_runs_a_show_through_the_limits(rig):
+    show = load_show(SHOW)
+    ctl, backend = make(rig, start=np.radians([10.0, 20.0, 0.0]))
+    ctl.shows = {"wave": show}
+    assert ctl.play("wave")
+    ctl.run(max_ticks=5)
+    assert ctl.state().playing == "wave"
+    n = int(round(show.duration / rig.dt)) + 400
+    ctl.run(max_ticks=n)  # far past the input timeout: the watchdog must not freeze a show in progress
+    np.testing.assert_allclose(ctl.state().command, show.sample([show.duration])[0], atol=1e-6)
+    assert within_limits(rig, backend, start=np.radians([10.0, 20.0, 0.0])) == []
+    with pytest.raises(KeyError, match="no show 'bow'"):
+        ctl.play("bow")
 
 
 def _poll(predicate, timeout_s=3.0):
@@ -160,11 +217,23 @@ def test_osc_over_loopback_moves_the_joint(rig):
         client = SimpleUDPClient("127.0.0.1", osc.port)
         client.send_message("/puppetrig/joint/elbow", 30.0)
         assert _poll(lambda: osc.counts["handled"] == 1)
-        client.send_message("/puppetrig/play", "wave")
+        client.send_message("/puppetrig/play", "wave")  # no show of that name was given
         client.send_message("/puppetrig/joint/knee", 1.0)
-        assert _poll(lambda: osc.counts["not_yet"] == 1 and osc.counts["bad"] == 1)
+        assert _poll(lambda: osc.counts["bad"] == 2)
     ctl.run(max_ticks=200)
     assert math.degrees(ctl.state().command[1]) == pytest.approx(30.0, abs=1e-6)
+    assert within_limits(rig, backend) == []
+
+
+def test_osc_play_cues_a_show(rig):
+    show = load_show(SHOW)
+    ctl, backend = make(rig, timeout=0.5)
+    ctl.shows["wave"] = show
+    with OscInput(ctl, host="127.0.0.1", port=0) as osc:
+        SimpleUDPClient("127.0.0.1", osc.port).send_message("/puppetrig/play", "wave")
+        assert _poll(lambda: osc.counts["handled"] == 1)
+    ctl.run(max_ticks=int(show.duration / rig.dt) + 300)
+    np.testing.assert_allclose(ctl.state().command, show.sample([show.duration])[0], atol=1e-6)
     assert within_limits(rig, backend) == []
 
 
@@ -228,11 +297,14 @@ sys.exit(args.func(args))
 
 
 def test_cli_runs_until_sigterm_and_applies_on_stop():
-    proc = subprocess.Popen([sys.executable, "-c", CLI, "live", str(RIG), "--osc-port", "0", "--host", "0.0.0.0"],
+    proc = subprocess.Popen([sys.executable, "-c", CLI, "live", str(RIG), "--osc-port", "0", "--host", "0.0.0.0",
+                             "--http-port", "0"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         first = proc.stdout.readline()
-        assert "OSC token" in first  # not loopback, no --token: one is generated and printed
+        assert "not loopback: token" in first  # not loopback, no --token: one is generated and printed
+        token = first.split("token ")[1].split()[0]
+        assert f"?token={token}" in proc.stdout.readline()  # the desk's URL carries it
         assert "Ctrl-C stops" in proc.stdout.readline()
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=10)

@@ -1,0 +1,184 @@
+"""Latency of a live input to the goal packet on the bus: an OSC message over loopback UDP, and a
+slider moved in a real headless Chromium on the desk, each 1,000 moves, on the mock backend
+(dynamixel-sdk writing Protocol 2.0 to the virtual bus) with the live loop at the rig's 100 Hz.
+
+A move's latency runs from just before it is sent (the OSC datagram; the browser key press) to
+the end of the sync write of the first tick that steered by it, i.e. when the goal packet has been
+handed to the serial port. Slider moves go one at a time (the next key waits for the previous
+value to reach the desk), so a busy browser shows as latency, not as a queue. The loop is tick-driven (the safety limits are per tick), so about half
+a tick (5 ms at 100 Hz) of it is the wait for the next tick: the figure to compare is that.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import time
+
+import numpy as np
+
+from controller.desk import Desk
+from controller.live import LiveController
+from controller.live_inputs import OscInput
+from controller.player import MonotonicClock
+from kinematics import load_rig
+from sim.mock_backend import MockBackend
+
+from ..kinematics.rigs import CONFIGS
+
+MOVES = 1000
+GAP_S = 0.025  # between moves: a puppeteer's fast fader, and the previous move has landed
+JOINT = 1      # arm3's elbow
+
+
+class _Timed(MockBackend):
+    """Stamps the end of each goal write."""
+
+    def open(self):
+        self.written = []
+        super().open()
+
+    def write_goals(self, angles):
+        super().write_goals(angles)
+        self.written.append(time.perf_counter())
+
+
+class _Traced(LiveController):
+    """Remembers the target each tick steered by, paired with the backend's write stamps."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.steered: list[float] = []
+
+    def _next_target(self, now):
+        target = super()._next_target(now)
+        self.steered.append(float(target[JOINT]))
+        return target
+
+
+def _latencies(ctl, backend, sent: list[tuple[float, float]]) -> np.ndarray:
+    """Per move (t_sent, target rad): the first write after it whose tick steered by that target."""
+    steered, written = np.array(ctl.steered), np.array(backend.written)
+    n = min(len(steered), len(written))
+    steered, written = steered[:n], written[:n]
+    out = []
+    for t_sent, target in sent:
+        # OSC floats are float32: compare at their precision, not at float64's.
+        hit = np.flatnonzero((written > t_sent) & (np.abs(steered - target) < 1e-6))
+        if len(hit):
+            out.append(written[hit[0]] - t_sent)
+    return np.array(out)
+
+
+def _targets() -> np.ndarray:
+    """Distinct targets, degrees: a zig-zag of 0.1 degree steps (the desk slider's step), each a little apart."""
+    k = np.arange(MOVES)
+    return 30.0 + 0.1 * np.where((k // 50) % 2 == 0, k % 50, 50 - k % 50) + 0.0001 * (k % 7)
+
+
+def _session():
+    rig = load_rig(CONFIGS / "rigs" / "arm3.yaml")
+    backend = _Timed(rig, physics=False)
+    ctl = _Traced(rig, backend, clock=MonotonicClock(), input_timeout_s=5.0)
+    ctl.open()
+    return rig, backend, ctl
+
+
+def osc_latency() -> np.ndarray:
+    from pythonosc.udp_client import SimpleUDPClient
+
+    rig, backend, ctl = _session()
+    try:
+        ctl.start()
+        with OscInput(ctl, host="127.0.0.1", port=0) as osc:
+            client = SimpleUDPClient("127.0.0.1", osc.port)
+            address = f"/puppetrig/joint/{rig.joint_names[JOINT]}"
+            sent = []
+            for deg in _targets():
+                sent.append((time.perf_counter(), math.radians(float(deg))))
+                client.send_message(address, float(deg))
+                time.sleep(GAP_S)
+            time.sleep(0.1)
+        ctl.shutdown()
+        return _latencies(ctl, backend, sent)
+    finally:
+        ctl.close()
+
+
+def slider_latency() -> np.ndarray | None:
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        return None
+    from playwright.sync_api import sync_playwright
+
+    rig, backend, ctl = _session()
+    desk = None
+    try:
+        ctl.start()
+        desk = Desk(ctl, port=0, shell=False).start()
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=chromium, headless=True,
+                                        args=["--no-sandbox", "--disable-gpu"])
+            page = browser.new_page()
+            page.goto(desk.url)
+            slider = page.get_by_role("slider").nth(JOINT)
+            slider.wait_for(timeout=30000)
+            slider.focus()
+            page.keyboard.press("Home")  # the bottom of the range; then 0.1 degree steps up, all distinct
+            time.sleep(1.0)
+            bottom = round(math.degrees(rig.joints[JOINT].lower), 1)
+            sent = []
+            for k in range(MOVES):
+                value = round(bottom + 0.1 * (k + 1), 1)
+                sent.append((time.perf_counter(), value))
+                page.keyboard.press("ArrowRight")
+                # One move at a time, as a hand does: the next key waits until this one has landed,
+                # so the figure is each move's own latency, not a queue behind a busy browser.
+                deadline = time.perf_counter() + 2.0
+                while round(desk._sliders[JOINT].value, 1) != value and time.perf_counter() < deadline:
+                    time.sleep(0.0005)
+                time.sleep(GAP_S)
+            time.sleep(0.2)
+            browser.close()
+        ctl.shutdown()
+        return _latencies_rounded(ctl, backend, sent)
+    finally:
+        if desk is not None:
+            desk.close()
+        ctl.close()
+
+
+def _latencies_rounded(ctl, backend, sent) -> np.ndarray:
+    """As `_latencies` for the slider, whose values are degrees in 0.1 steps: (t_sent, deg) pairs."""
+    steered = np.round(np.degrees(np.array(ctl.steered)), 1)
+    written = np.array(backend.written)
+    n = min(len(steered), len(written))
+    steered, written = steered[:n], written[:n]
+    out = []
+    for t_sent, deg in sent:
+        hit = np.flatnonzero((written > t_sent) & (steered == deg))
+        if len(hit):
+            out.append(written[hit[0]] - t_sent)
+    return np.array(out)
+
+
+def _row(name: str, lat: np.ndarray | None) -> tuple[str, str]:
+    if lat is None or len(lat) == 0:
+        return name, "n/a (no chromium: apt-get install chromium)"
+    ms = lat * 1e3
+    return name, (f"median {np.median(ms):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms, "
+                  f"max {ms.max():.1f} ms ({len(ms)} of {MOVES} moves matched)")
+
+
+def run() -> list[tuple[str, str]]:
+    osc = osc_latency()
+    slider = slider_latency()
+    tick_ms = 10.0
+    return [_row("OSC message -> goal packet written (mock bus, 100 Hz loop)", osc),
+            _row("desk slider key press (Chromium) -> goal packet written", slider),
+            ("for scale: half a control tick (the mean wait for the next tick)", f"{tick_ms / 2:.2f} ms")]
+
+
+if __name__ == "__main__":
+    for label, value in run():
+        print(f"{label:<64} {value}")
