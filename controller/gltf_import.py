@@ -1,10 +1,11 @@
-"""Import a skinned glTF model (Blender's .glb / .gltf + .bin) as a puppetrig rig, shell and weights.
+"""Import a skinned, animated glTF model (Blender's .glb / .gltf + .bin) as a puppetrig rig, shell, weights and shows.
 
-`import_gltf(model, mapping, out_dir)` writes three files into ``out_dir`` (atomically):
+`import_gltf(model, mapping, out_dir)` writes into ``out_dir`` (atomically):
 
 - ``<name>.yaml``: the rig, one bone per glTF skin joint, ``shell: {mesh: <name>.ply, weights: from-file}``;
 - ``<name>.ply``: the skinned mesh in the rig's rest pose (binary PLY, float64 positions);
-- ``<name>.weights.npz``: its skin weights (:func:`skin_preview.save_weights`, keyed by bone name).
+- ``<name>.weights.npz``: its skin weights (:func:`skin_preview.save_weights`, keyed by bone name);
+- ``<name>.<clip>.show.yaml``: one show per animation clip (glTF animation) that moves a mapped joint.
 
 Conventions
 -----------
@@ -33,23 +34,46 @@ Conventions
 - Weights (JOINTS_0/WEIGHTS_0, and _1) are renormalized to sum 1; the vertices that were off by
   more than 1e-3 are counted in a warning. A vertex with no weight at all follows the root bone.
 
-Animation (glTF animations -> shows) is not imported yet.
+Animation (the maths is in :mod:`controller.gltf_anim`)
+-------------------------------------------------------
+- Every clip is sampled on its grid (:func:`controller.gltf_anim.clip_grid`: the rig's control ticks,
+  the key times and the key intervals' middles), STEP / LINEAR / CUBICSPLINE as the glTF
+  specification says, and the node hierarchy is walked at every sample.
+- A mapped joint's angle is the twist, about its mapped axis, of its rotation relative to its parent
+  bone and its rest; the swing (what a hinge cannot do) is reported as the angle lost, its largest
+  value per clip and joint. Unmapped bones that rotate, and translation or scale of the joints and
+  their ancestors (a rig's bones have fixed lengths and a fixed root), are reported as warnings.
+- Show keys: the clip's own keys (``step`` or ``linear``) where they reproduce the angle within
+  ``EXACT_TOLERANCE_DEG`` at every sample (a STEP channel, or a LINEAR one about the mapped axis
+  alone: slerp about one axis is linear in angle), less those that change nothing; otherwise
+  linear keys thinned from the samples (Ramer-Douglas-Peucker) to within ``tolerance_deg`` at
+  every sample. Each show lasts as long as its clip; it is measured against the clip at the
+  control ticks (``JointReport.error_deg``).
+- Ranges: a ``range_deg`` written in the mapping is the puppeteer's limit for the mechanism and is
+  kept; a clip that goes beyond it is clamped to it in the show, with a warning that says where
+  and by how much (widening it silently could drive a mechanism into its stop). A mapped joint
+  without ``range_deg`` gets one proposed from all the clips' angles (and rest), rounded out to
+  whole degrees and cut to the servo's travel; a clip beyond the travel is clamped, with a warning.
 """
 
 from __future__ import annotations
 
 import base64
+import dataclasses
 import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from kinematics.config import ConfigError, load_yaml, pydantic_problems, write_atomic
 from kinematics.rig_file import BusSpec, JointSpec
+
+if TYPE_CHECKING:
+    from .gltf_anim import Clip
 
 #: Rig FK must reproduce the glTF joints' world matrices this closely (metres / unit axes).
 FK_TOLERANCE = 1e-9
@@ -70,6 +94,12 @@ class _Spec(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
 
+class MapJointSpec(JointSpec):
+    """A mapped joint: the rig's joint fields; without ``range_deg`` the import proposes one from the clips."""
+
+    range_deg: tuple[float, float] | None = None
+
+
 class MappingSpec(_Spec):
     """``servos.yaml``: which glTF joints are driven by which servo (the rest become fixed bones)."""
 
@@ -77,7 +107,7 @@ class MappingSpec(_Spec):
     control_rate_hz: float = Field(default=100.0, gt=0, le=1000)
     on_stop: Literal["hold", "relax"] = "hold"
     bus: BusSpec = BusSpec()
-    joints: dict[str, JointSpec] = Field(default_factory=dict)
+    joints: dict[str, MapJointSpec] = Field(default_factory=dict)
 
 
 def load_mapping(path) -> MappingSpec:
@@ -245,6 +275,89 @@ def _parents(gltf) -> list[int]:
     return parent
 
 
+def _has_matrix(node) -> bool:
+    return node.matrix is not None and list(node.matrix) != [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]
+
+
+def node_trs(node) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A node's own translation (3,), rotation (4,) (x, y, z, w, normalized) and scale (3,)."""
+    r = np.array(node.rotation or (0.0, 0.0, 0.0, 1.0), dtype=float)
+    return (np.array(node.translation or (0.0, 0.0, 0.0), dtype=float), r / (np.linalg.norm(r) or 1.0),
+            np.array(node.scale or (1.0, 1.0, 1.0), dtype=float))
+
+
+def read_clips(gltf, buffers, path: Path):
+    """Every glTF animation as a :class:`controller.gltf_anim.Clip` (morph-target ``weights`` left out)."""
+    from .gltf_anim import Clip
+
+    clips = []
+    for a, anim in enumerate(gltf.animations or []):
+        channels, seen = [], {}
+        for c, ch in enumerate(anim.channels or []):
+            where = f"animations[{a}].channels[{c}]"
+            target = ch.target
+            if target is None or target.node is None or target.path == "weights":
+                continue  # an extension's target, or morph weights: nothing a rig has
+            channel = _read_channel(gltf, buffers, path, anim, a, ch, where)
+            key = (channel.node, channel.path)
+            if key in seen:
+                _fail(path, f"{where}.target", f"nodes[{key[0]}].{key[1]} is animated twice in one clip "
+                      f"(also by {seen[key]})")
+            seen[key] = where
+            channels.append(channel)
+        clips.append(Clip(name=(anim.name or "").strip() or f"clip{a}", index=a, channels=tuple(channels)))
+    return clips
+
+
+def _read_channel(gltf, buffers, path: Path, anim, a: int, ch, where: str):
+    from .gltf_anim import INTERPOLATIONS, PATH_WIDTH, Channel
+
+    target, nodes = ch.target, gltf.nodes or []
+    if target.path not in PATH_WIDTH:
+        _fail(path, f"{where}.target.path", f"{target.path!r} is not translation, rotation, scale or weights")
+    if not 0 <= target.node < len(nodes):
+        _fail(path, f"{where}.target.node", f"{target.node} is not a node")
+    if _has_matrix(nodes[target.node]):
+        _fail(path, f"{where}.target.node", f"nodes[{target.node}] has a `matrix`; an animated node must use "
+              "translation / rotation / scale (glTF 2.0, \"Transformations\")")
+    samplers = anim.samplers or []
+    if ch.sampler is None or not 0 <= ch.sampler < len(samplers):
+        _fail(path, f"{where}.sampler", f"{ch.sampler} is not a sampler of animations[{a}]")
+    swhere = f"animations[{a}].samplers[{ch.sampler}]"
+    sampler = samplers[ch.sampler]
+    kind = sampler.interpolation or "LINEAR"
+    if kind not in INTERPOLATIONS:
+        _fail(path, f"{swhere}.interpolation", f"{kind!r} is not one of {', '.join(INTERPOLATIONS)}")
+    times = read_accessor(gltf, buffers, sampler.input, path)
+    values = read_accessor(gltf, buffers, sampler.output, path)
+    width = PATH_WIDTH[target.path]
+    if times.shape[1:] != (1,) or values.shape[1:] != (width,):
+        _fail(path, swhere, f"input must be SCALAR times and output {width}-vectors for {target.path}, "
+              f"got {times.shape[1]} and {values.shape[1]} values a key")
+    times = times[:, 0]
+    per_key = 3 if kind == "CUBICSPLINE" else 1
+    if len(times) == 0 or len(values) != per_key * len(times):
+        _fail(path, f"{swhere}.output", f"{len(values)} values for {len(times)} key times "
+              f"({kind} needs {per_key} a key, and a sampler at least one key)")
+    if not np.all(np.isfinite(times)) or times[0] < 0 or np.any(np.diff(times) <= 0):
+        _fail(path, f"{swhere}.input", "key times must be finite, start at 0 s or later and increase strictly")
+    if not np.all(np.isfinite(values)):
+        _fail(path, f"{swhere}.output", "a value is not a finite number")
+    tangents = {}
+    if per_key == 3:  # [in-tangent, value, out-tangent] per key
+        values = values.reshape(len(times), 3, width)
+        tangents = dict(in_tangents=values[:, 0].copy(), out_tangents=values[:, 2].copy())
+        values = values[:, 1].copy()
+    if target.path == "rotation":
+        norm = np.linalg.norm(values, axis=1)
+        if np.any(norm < 1e-6):
+            _fail(path, f"{swhere}.output", "a rotation key is a zero quaternion")
+        if kind != "CUBICSPLINE":  # a spline's keys are its control values, normalized after blending
+            values = values / norm[:, None]
+    return Channel(node=int(target.node), path=target.path, interpolation=kind, times=times, values=values,
+                   where=where, **tangents)
+
+
 # --------------------------------------------------------------------------- rotations
 
 def _rot(axis: int, angle: float) -> np.ndarray:
@@ -291,6 +404,9 @@ class ImportResult:
     n_vertices: int
     renormalized: int = 0  # vertices whose weights did not sum to 1
     warnings: list[str] = field(default_factory=list)
+    show_paths: list[Path] = field(default_factory=list)
+    joints: list[JointReport] = field(default_factory=list)  # one per clip and mapped joint
+    proposed_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)  # joint -> range_deg
 
 
 def _unique_names(gltf, joints: list[int]) -> list[str]:
@@ -446,28 +562,38 @@ def _read_mesh(gltf, buffers, skin: int, path: Path):
             np.concatenate([pad(j) for j in jnt]), np.concatenate([pad(w) for w in wts]))
 
 
-def _write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
-    """Binary little-endian PLY with float64 positions (trimesh's own export writes float32)."""
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """Write bytes through a temporary file in the same folder and ``os.replace`` (as kinematics.config.write_atomic
+    does for text), so a reader never sees half a file. Raises ConfigError (one line) when it cannot."""
     import os
     import tempfile
 
+    path = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise ConfigError([f"{path}: cannot write in {path.parent}: {exc.strerror}"]) from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise ConfigError([f"{path}: cannot write: {exc.strerror}"]) from None
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def _write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """Binary little-endian PLY with float64 positions (trimesh's own export writes float32)."""
     header = (f"ply\nformat binary_little_endian 1.0\ncomment puppetrig import\nelement vertex {len(vertices)}\n"
               "property double x\nproperty double y\nproperty double z\n"
               f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n").encode()
     fdata = np.zeros(len(faces), dtype=[("n", "u1"), ("v", "<i4", (3,))])
     fdata["n"], fdata["v"] = 3, faces
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(header)
-            f.write(np.ascontiguousarray(vertices, dtype="<f8").tobytes())
-            f.write(fdata.tobytes())
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    write_bytes_atomic(path, header + np.ascontiguousarray(vertices, dtype="<f8").tobytes() + fdata.tobytes())
 
 
 def _canonical(vertices, faces, idx, w, warnings, path):
@@ -483,34 +609,352 @@ def _canonical(vertices, faces, idx, w, warnings, path):
     return np.array(mesh.vertices), np.array(mesh.faces, dtype=np.int64), idx[keep], w[keep]
 
 
-def import_gltf(model, mapping, out_dir, name: str | None = None) -> ImportResult:
-    """Read `model` (.glb / .gltf), the servo `mapping` YAML (or None) and write rig, mesh and weights
-    into `out_dir`. Raises `ConfigError` (one line) on a file that cannot be imported."""
-    from kinematics import rig_from_dict
-    from skin_preview.weights import save_weights
+# --------------------------------------------------------------------------- animation -> shows
 
+#: Default of ``--tolerance-deg``: how far a sampled show may be from the clip's angle at any control tick.
+#: Three servo ticks (0.088 deg each): invisible on a puppet, and it thins a baked 24 fps clip to a
+#: few keys a second.
+TOLERANCE_DEG = 0.25
+#: A clip that moves a joint or its ancestors by more than this (metres, or scale factor) gets a
+#: warning that the rig cannot follow; Blender's baked float32 channels jitter far below it.
+MOTION_TOLERANCE = 1e-5
+#: Unmapped bones that turn by more than this in a clip are reported, degrees.
+UNMAPPED_TURN_DEG = 0.01
+#: A joint that loses more than this to the projection gets the axis its clip turns about named, degrees.
+SUGGEST_AXIS_DEG = 1.0
+
+
+def _axis_label(v: np.ndarray) -> str:
+    """A mapping's ``axis:`` for a unit vector in the bone frame: a name within 1 deg, else [x, y, z]."""
+    from kinematics.rig import AXIS_NAMES
+
+    for name, e in AXIS_NAMES.items():
+        if abs(float(np.dot(v, e))) > math.cos(math.radians(1.0)):  # the sign only flips the angles
+            return name
+    return "[" + ", ".join(f"{x:.3f}" for x in v) + "]"
+
+
+@dataclass(frozen=True)
+class JointReport:
+    """What the import made of one mapped joint in one clip."""
+
+    clip: str
+    joint: str
+    keys: int  # 0: no track, the joint holds rest
+    clip_keys: int  # keys of the joint's own rotation channel in the clip (0: none)
+    interp: str | None  # "step" | "linear" | None
+    from_clip: bool  # the clip's own keys, exact
+    lost_deg: float  # largest angle the projection onto the axis lost (the swing)
+    lost_at_s: float
+    error_deg: float = 0.0  # measured: largest |show - clip's angle| at the control ticks, after clamping
+    clamped_deg: float = 0.0  # how far the clip went beyond the joint's range
+    turns_about: str | None = None  # where the projection loses much: the axis the clip turns it about most
+
+    def describe(self, rate_hz: float, tolerance_deg: float) -> str:
+        if not self.keys:
+            what = "not animated, holds rest"
+        elif self.from_clip:
+            what = f"{self.keys} {self.interp} keys, the clip's own" + (
+                f" (of {self.clip_keys}; the others changed nothing)" if self.keys < self.clip_keys else "")
+        else:
+            what = (f"{self.keys} linear keys sampled at {rate_hz:g} Hz within {tolerance_deg:g} deg "
+                    f"(largest error {self.error_deg:.3f} deg)")
+        lost = f"lost up to {self.lost_deg:.2f} deg off-axis" + (
+            f" (at {self.lost_at_s:.2f} s)" if self.lost_deg >= 0.005 else "")
+        if self.turns_about:
+            lost += f"; the clip turns it mostly about {self.turns_about}"
+        clamp = f"; clamped to its range by up to {self.clamped_deg:.2f} deg" if self.clamped_deg else ""
+        return f"{what}; {lost}{clamp}"
+
+
+@dataclass(frozen=True, eq=False)
+class _Curves:
+    """One clip sampled: grid (G,) s, ticks (G,) bool, angles and lost (G, M) radians per target, and
+    the axis (M, 3) each target turns about most (bone frame)."""
+
+    clip: Clip
+    grid: np.ndarray
+    ticks: np.ndarray
+    angles: np.ndarray
+    lost: np.ndarray
+    main_axes: np.ndarray
+    channels: list  # (index, Channel) of the nodes the rig depends on
+
+
+def _axis_vector(axis) -> np.ndarray:
+    from kinematics.rig import AXIS_NAMES
+
+    v = np.array(AXIS_NAMES.get(axis, (0.0, 0.0, 0.0)) if isinstance(axis, str) else axis, dtype=float)
+    return v / (np.linalg.norm(v) or 1.0)  # a bad axis is the rig check's to report
+
+
+def _targets(bones: list[dict], bone_names: list[str], frames: np.ndarray, node_of: dict[int, int],
+             spec: MappingSpec):
+    """JointTargets of every bone that is a glTF joint (bone order), and of the mapped ones
+    (target index, glTF joint name = mapping key, the bone's rig-file dict)."""
+    from .gltf_anim import JointTarget
+
+    targets, mapped = [], []
+    for i, bone in enumerate(bones):
+        if i not in node_of:
+            continue  # the synthetic root: never animated
+        p = bone_names.index(bone["parent"]) if "parent" in bone else -1
+        parent_frame = frames[p, :3, :3] if p >= 0 else np.eye(3)
+        joint = spec.joints.get(bone_names[i])
+        targets.append(JointTarget(name=joint.name if joint else bone_names[i], node=node_of[i],
+                                   parent_node=node_of.get(p, -1), rest=parent_frame.T @ frames[i, :3, :3],
+                                   axis=_axis_vector(joint.axis) if joint else None))
+        if joint:
+            mapped.append((len(targets) - 1, bone_names[i], bone))
+    return targets, mapped
+
+
+def _with_ancestors(nodes, parents) -> list[int]:
+    out = set()
+    for n in nodes:
+        while n >= 0 and n not in out:
+            out.add(n)
+            n = parents[n]
+    return sorted(out)
+
+
+def _clip_curves(gltf, clips, targets, rate_hz: float) -> list[_Curves]:
+    """Every clip sampled on its grid: the joints' angles and lost angles, walking the node hierarchy."""
+    from .gltf_anim import clip_grid, joint_curves, joint_rotations, local_matrices, main_axis, world_over_time
+
+    parents = _parents(gltf)
+    nodes = _with_ancestors([g.node for g in targets], parents)  # only what the bones depend on
+    index = {n: i for i, n in enumerate(nodes)}
+    static = np.array([node_local_matrix(gltf.nodes[n]) for n in nodes]).reshape(-1, 4, 4)
+    local_parents = [index.get(parents[n], -1) for n in nodes]
+    out = []
+    for clip in clips:
+        grid, ticks = clip_grid(clip, rate_hz)
+        channels = [(index[c.node], c) for c in clip.channels if c.node in index]
+        trs = {i: node_trs(gltf.nodes[c.node]) for i, c in channels}
+        world = world_over_time(local_matrices(static, trs, channels, grid), local_parents)
+        q = joint_rotations(world, index, targets)
+        angles, lost = joint_curves(q, targets)
+        axes = np.array([main_axis(q[:, m]) for m in range(len(targets))]).reshape(-1, 3)
+        out.append(_Curves(clip, grid, ticks, angles, lost, axes, channels))
+    return out
+
+
+def _motion_warnings(gltf, curves: list[_Curves], targets, path: Path, map_name: str) -> list[str]:
+    """Warnings for what a clip does that the rig cannot: turn unmapped bones, translate or scale."""
+    from .gltf_anim import sample_channel
+
+    out = []
+    for cc in curves:
+        clip = f"{path.name}: clip {cc.clip.name!r}"
+        turned = [(g.name, float(np.degrees(cc.lost[:, m].max(initial=0.0)))) for m, g in enumerate(targets)
+                  if g.axis is None]
+        turned = [(n, d) for n, d in turned if d > UNMAPPED_TURN_DEG]
+        if turned:
+            listed = ", ".join(f"{n} ({d:.1f} deg)" for n, d in turned)
+            out.append(f"{clip}: bones {listed} turn but are not in {map_name}; the show leaves them at rest "
+                       "(map them to servos to play them)")
+        for _, ch in cc.channels:
+            if ch.path == "rotation":
+                continue
+            own = node_trs(gltf.nodes[ch.node])[0 if ch.path == "translation" else 2]
+            by = float(np.max(np.abs(sample_channel(ch, cc.grid) - own), initial=0.0))
+            if by > MOTION_TOLERANCE:
+                node = gltf.nodes[ch.node].name or f"nodes[{ch.node}]"
+                unit = " m" if ch.path == "translation" else " (scale factor)"
+                out.append(f"{clip}: {ch.where}: the {ch.path} of {node} changes by up to {by:.3g}{unit}; a rig's "
+                           "bones have fixed lengths and a fixed root, so the show leaves it out")
+    return out
+
+
+def _servo_travel_deg(joint) -> tuple[float, float] | None:
+    """Whole degrees (lo, hi) the joint's servo reaches in position mode; None for an unknown model."""
+    from kinematics.servos import SERVO_MODELS
+
+    model = SERVO_MODELS.get(joint.servo.model)
+    if model is None:
+        return None
+    s, low, high = joint.servo, model.position_min_ticks, model.position_max_ticks
+    per_deg = model.resolution_ticks / 360.0 * s.gear_ratio * s.direction  # as the rig check computes it
+    ends = sorted(((low - s.zero_ticks) / per_deg, (high - s.zero_ticks) / per_deg))
+    lo, hi = math.ceil(ends[0]), math.floor(ends[1])
+    lo += 0 if low <= s.zero_ticks + lo * per_deg <= high else 1  # rounding at a travel end: step inside
+    hi -= 0 if low <= s.zero_ticks + hi * per_deg <= high else 1
+    return float(lo), float(hi)
+
+
+def _ranges(spec: MappingSpec, mapped, curves: list[_Curves], path: Path, map_name: str,
+            warnings: list[str]) -> tuple[dict[int, tuple[float, float]], dict[str, tuple[float, float]]]:
+    """range_deg of every mapped target (by target index), and the ones the import proposed (by joint name)."""
+    ranges, proposed = {}, {}
+    for m, gname, _ in mapped:
+        joint = spec.joints[gname]
+        if joint.range_deg is not None:
+            ranges[m] = tuple(float(x) for x in joint.range_deg)
+            continue
+        if not curves:
+            raise ConfigError([f"{map_name}: joints.{gname}.range_deg: missing; give [min, max] degrees "
+                               f"(the import proposes it from the animation clips, but {path.name} has none)"])
+        degs = np.concatenate([np.degrees(cc.angles[:, m]) for cc in curves] + [[0.0]])
+        lo, hi = math.floor(degs.min()), math.ceil(degs.max())
+        lo, hi = (lo - 1, hi + 1) if lo == hi else (lo, hi)
+        travel = _servo_travel_deg(joint)
+        if travel is not None:
+            lo, hi = max(lo, travel[0]), min(hi, travel[1])
+            if degs.min() < lo or degs.max() > hi:
+                warnings.append(f"{map_name}: joints.{gname}: the clips turn {joint.name} over {degs.min():.1f}.."
+                                f"{degs.max():.1f} deg, beyond servo {joint.servo.id}'s travel {travel[0]:g}.."
+                                f"{travel[1]:g} deg ({joint.servo.model}, zero_ticks {joint.servo.zero_ticks}); "
+                                "the range is cut to the travel and the shows clamped (move zero_ticks so the "
+                                "clips fit)")
+        ranges[m] = proposed[joint.name] = (float(lo), float(hi))
+    return ranges, proposed
+
+
+def _clip_tracks(cc: _Curves, targets, mapped, ranges, tolerance_deg: float, spec: MappingSpec,
+                 map_name: str, path: Path, warnings: list[str]):
+    """Show tracks of one clip, the clamped curves (G, M') they follow (degrees), and the reports."""
+    from .gltf_anim import track_keys
+
+    tracks, curves, reports = [], [], []
+    for m, gname, _ in mapped:
+        g = targets[m]
+        curve, clamped = _clamp(cc, m, g.name, ranges[m], spec.joints[gname].range_deg is not None,
+                                f"{map_name} joints.{gname}", path, warnings)
+        channel = cc.clip.channel(g.node, "rotation")
+        track = track_keys(g.name, cc.grid, curve, (channel.times, channel.interpolation) if channel else None,
+                           tolerance_deg)
+        if track is not None:
+            tracks.append(track)
+        curves.append(curve)
+        lost = np.degrees(cc.lost[:, m])
+        worst = int(np.argmax(lost))
+        reports.append(JointReport(
+            cc.clip.name, g.name, keys=len(track.times) if track else 0,
+            clip_keys=len(channel.times) if channel else 0, interp=track.interp if track else None,
+            from_clip=bool(track and track.from_clip), lost_deg=float(lost[worst]), lost_at_s=float(cc.grid[worst]),
+            clamped_deg=clamped, turns_about=_axis_label(cc.main_axes[m]) if lost[worst] > SUGGEST_AXIS_DEG else None))
+    return tracks, np.stack(curves, axis=1) if curves else np.zeros((len(cc.grid), 0)), reports
+
+
+def _clamp(cc: _Curves, m: int, joint: str, limits, given: bool, field_name: str, path: Path,
+           warnings: list[str]):
+    """Target m's angle curve (G,) degrees clamped to its range, and how far beyond it the clip went;
+    a range the mapping gives gets a warning (a proposed one was warned about when it was cut)."""
+    from .gltf_anim import EXACT_TOLERANCE_DEG
+
+    lo, hi = limits
+    deg = np.degrees(cc.angles[:, m])
+    beyond = np.maximum(deg - hi, lo - deg)
+    k = int(np.argmax(beyond))
+    clamped = float(beyond[k]) if beyond[k] > EXACT_TOLERANCE_DEG else 0.0
+    if clamped and given:
+        warnings.append(f"{path.name}: clip {cc.clip.name!r}: {joint} reaches {deg[k]:.2f} deg at "
+                        f"{cc.grid[k]:.2f} s, {clamped:.2f} deg beyond its range_deg {lo:g}..{hi:g} ({field_name}); "
+                        "the show is clamped to the range (widen range_deg if the mechanism allows it)")
+    return np.clip(deg, lo, hi), clamped
+
+
+def _show_file_names(clips, name: str) -> list[str]:
+    import re
+
+    out, seen = [], set()
+    for clip in clips:
+        stem = re.sub(r"[^A-Za-z0-9_-]+", "_", clip.name).strip("_") or f"clip{clip.index}"
+        base, k = stem, 2
+        while stem in seen:
+            stem, k = f"{base}_{k}", k + 1
+        seen.add(stem)
+        out.append(f"{name}.{stem}.show.yaml")
+    return out
+
+
+def _yaml_float(x: float) -> str:
+    """A float as PyYAML writes it (its repr, with a ``.0`` where YAML 1.1 needs one to read a float)."""
+    text = repr(float(x))
+    return text.replace("e", ".0e") if "e" in text and "." not in text else text
+
+
+def _yaml_key(name: str) -> str:
+    import json
+    import re
+
+    return name if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", name) else json.dumps(name)  # JSON is YAML
+
+
+def _show_text(clip, path: Path, rig_file: str, tracks, reports, rate_hz: float, tolerance_deg: float) -> str:
+    """The show file. Its keys are written here, not by yaml.safe_dump: a baked clip has thousands of
+    keys a joint, and PyYAML's pure-Python emitter takes seconds a thousand."""
+    import yaml
+
+    header = [f"# clip {clip.name!r} of {path.name}, imported by `puppetrig import` (times s, angles deg).",
+              "# Per joint: where its keys come from and what the hinge cannot do (the swing off its axis)."]
+    header += [f"#   {r.joint}: {r.describe(rate_hz, tolerance_deg)}" for r in reports]
+    head = yaml.safe_dump({"name": clip.name, "rig": rig_file, "loop": False}, sort_keys=False, width=120)
+    lines = ["tracks:"]
+    for t in tracks:
+        lines += [f"  {_yaml_key(t.joint)}:", f"    interp: {t.interp}", "    keys:"]
+        lines += [f"    - [{_yaml_float(a)}, {_yaml_float(d)}]" for a, d in zip(t.times, t.degrees)]
+    return "\n".join(header) + "\n" + head + "\n".join(lines) + "\n"
+
+
+def _track_degrees(track, t: np.ndarray) -> np.ndarray:
+    """A ShowTrack's value at times t (T,), as the show in-betweens it (step holds, linear, held at the ends)."""
+    if track.interp == "step":
+        return track.degrees[np.clip(np.searchsorted(track.times, t, side="right") - 1, 0, None)]
+    return np.interp(t, track.times, track.degrees)
+
+
+def _write_shows(curves, clip_tracks, rig_path: Path, out_dir: Path, name: str, path: Path,
+                 rate_hz: float, tolerance_deg: float, warnings: list[str]):
+    """Write one show per clip that moves a mapped joint, each measured against the clip at the control ticks."""
+    show_paths, reports = [], []
+    for cc, file, (tracks, target_curves, clip_reports) in zip(curves, _show_file_names([c.clip for c in curves], name),
+                                                               clip_tracks):
+        if not tracks:
+            warnings.append(f"{path.name}: clip {cc.clip.name!r} moves no mapped joint; no show written for it")
+            reports += clip_reports
+            continue
+        by_joint = {t.joint: t for t in tracks}
+        ticks = cc.grid[cc.ticks]
+        measured = []
+        for r, curve in zip(clip_reports, target_curves.T):
+            track = by_joint.get(r.joint)
+            show = _track_degrees(track, ticks) if track is not None else np.zeros(len(ticks))
+            error = float(np.max(np.abs(show - curve[cc.ticks]), initial=0.0))
+            measured.append(dataclasses.replace(r, error_deg=error))
+        show_path = out_dir / file
+        write_atomic(show_path, _show_text(cc.clip, path, rig_path.name, tracks, measured, rate_hz, tolerance_deg))
+        show_paths.append(show_path)
+        reports += measured
+    return show_paths, reports
+
+
+def _in_mapping_terms(problems: list[str], bones: list[dict], rig_file: str, map_name: str) -> list[str]:
+    """Rig-check lines about ``bones[i].joint...`` reworded as ``<map>: joints.<glTF joint>...``."""
+    import re
+
+    def field(m):
+        return f"joints.{bones[int(m.group(1))]['name']}"
+
+    out = []
+    for line in problems:
+        if re.match(rf"{re.escape(rig_file)}: bones\[\d+\]\.joint\b", line):
+            line = map_name + re.sub(r"bones\[(\d+)\]\.joint", field, line[len(rig_file):])
+        out.append(line)
+    return out
+
+
+def read_model_clips(model):
+    """The animation clips of a glTF file (:class:`controller.gltf_anim.Clip`), as the import reads them."""
     path = Path(model)
-    out_dir = Path(out_dir)
-    spec = load_mapping(mapping) if mapping is not None else MappingSpec()
-    map_name = Path(mapping).name if mapping is not None else "<no mapping>"
-    if not out_dir.is_dir():
-        raise ConfigError([f"--out: {out_dir} is not a folder; create it first"])
     gltf = _load_document(path)
-    buffers = _buffers(gltf, path)
-    skin_i = _the_skin(gltf, path)
-    skin = gltf.skins[skin_i]
-    joints = list(skin.joints)
-    if any(j < 0 or j >= len(gltf.nodes or []) for j in joints):
-        _fail(path, "skins[0].joints", "a joint index is not a node")
-    if len(set(joints)) != len(joints):
-        _fail(path, "skins[0].joints", "a node is listed twice")
-    warnings: list[str] = []
-    world = world_matrices(gltf)
-    names = _unique_names(gltf, joints)
-    name = name or spec.name or path.stem
-    bones, bone_names, frames, where = _bones(gltf, joints, names, spec, world, path, map_name, warnings)
+    return read_clips(gltf, _buffers(gltf, path), path)
 
-    # mesh and weights
+
+def _shell_arrays(gltf, buffers, skin, skin_i: int, joints, world, where, bone_names, path: Path,
+                  warnings: list[str]):
+    """The skinned mesh placed at rest and its weights over the bones: vertices, faces, idx, w, renormalized."""
     if skin.inverseBindMatrices is not None:
         ibm = read_accessor(gltf, buffers, skin.inverseBindMatrices, path)
         if ibm.shape != (len(joints), 16):
@@ -542,7 +986,50 @@ def import_gltf(model, mapping, out_dir, name: str | None = None) -> ImportResul
         warnings.append(f"{path.name}: the skin's bind pose is not its rest pose; the shell is placed as "
                         "glTF draws it at rest, but posed previews will differ from glTF's skinning "
                         "(apply the pose as rest pose in Blender before exporting)")
-    vertices, faces, idx, w = _canonical(rest, faces, idx, w, warnings, path)
+    return (*_canonical(rest, faces, idx, w, warnings, path), renorm)
+
+
+def import_gltf(model, mapping, out_dir, name: str | None = None,
+                tolerance_deg: float = TOLERANCE_DEG) -> ImportResult:
+    """Read `model` (.glb / .gltf), the servo `mapping` YAML (or None) and write rig, mesh, weights and
+    one show per animation clip into `out_dir`. `tolerance_deg`: how far a sampled show may be from the
+    clip's angle at a control tick. Raises `ConfigError` (one line) on a file that cannot be imported."""
+    from kinematics import rig_from_dict
+    from skin_preview.weights import save_weights
+
+    path = Path(model)
+    out_dir = Path(out_dir)
+    if not (math.isfinite(tolerance_deg) and tolerance_deg > 0):
+        raise ConfigError([f"--tolerance-deg: {tolerance_deg:g} must be a positive number of degrees"])
+    spec = load_mapping(mapping) if mapping is not None else MappingSpec()
+    map_name = Path(mapping).name if mapping is not None else "<no mapping>"
+    if not out_dir.is_dir():
+        raise ConfigError([f"--out: {out_dir} is not a folder; create it first"])
+    gltf = _load_document(path)
+    buffers = _buffers(gltf, path)
+    skin_i = _the_skin(gltf, path)
+    skin = gltf.skins[skin_i]
+    joints = list(skin.joints)
+    if any(j < 0 or j >= len(gltf.nodes or []) for j in joints):
+        _fail(path, "skins[0].joints", "a joint index is not a node")
+    if len(set(joints)) != len(joints):
+        _fail(path, "skins[0].joints", "a node is listed twice")
+    warnings: list[str] = []
+    world = world_matrices(gltf)
+    names = _unique_names(gltf, joints)
+    name = name or spec.name or path.stem
+    bones, bone_names, frames, where = _bones(gltf, joints, names, spec, world, path, map_name, warnings)
+    vertices, faces, idx, w, renorm = _shell_arrays(gltf, buffers, skin, skin_i, joints, world, where,
+                                                    bone_names, path, warnings)
+
+    # animation: the clips' angles decide the proposed ranges, so they come before the rig
+    node_of = {i: joints[b] for b, i in where.items() if b < len(joints)}
+    targets, mapped = _targets(bones, bone_names, frames, node_of, spec)
+    curves = _clip_curves(gltf, read_clips(gltf, buffers, path), targets, spec.control_rate_hz)
+    warnings += _motion_warnings(gltf, curves, targets, path, map_name)
+    ranges, proposed = _ranges(spec, mapped, curves, path, map_name, warnings)
+    for m, _, bone in mapped:
+        bone["joint"]["range_deg"] = list(ranges[m])
 
     rig_path = out_dir / f"{name}.yaml"
     mesh_path = out_dir / f"{name}.ply"
@@ -550,15 +1037,25 @@ def import_gltf(model, mapping, out_dir, name: str | None = None) -> ImportResul
     data = {"name": name, "control_rate_hz": spec.control_rate_hz, "on_stop": spec.on_stop,
             "bus": spec.bus.model_dump(mode="json"), "bones": bones,
             "shell": {"mesh": mesh_path.name, "weights": "from-file"}}
-    rig = rig_from_dict(data, rig_path)
+    try:
+        rig = rig_from_dict(data, rig_path)
+    except ConfigError as exc:  # a joint's fields came from the mapping: say so in its words
+        raise ConfigError(_in_mapping_terms(exc.problems, bones, rig_path.name, map_name)) from None
     if len(frames) and np.max(np.abs(rig.rest() - frames)) > FK_TOLERANCE:
         raise ConfigError([f"{path.name}: internal: the imported rig's rest pose differs from the glTF joints by "
                            f"{np.max(np.abs(rig.rest() - frames)):.3g}; please report this model"])
+    clip_tracks = [_clip_tracks(cc, targets, mapped, ranges, tolerance_deg, spec, map_name, path, warnings)
+                   for cc in curves]
     import yaml
 
     text = (f"# imported from {path.name} by `puppetrig import`; bone frames are the glTF joints' frames\n"
+            + "".join(f"# {j}: range_deg proposed from the clips' angles; narrow it to what the mechanism allows\n"
+                      for j in proposed)
             + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120))
     _write_ply(mesh_path, vertices, faces)
     save_weights(weights_path, idx, w, bone_names)
     write_atomic(rig_path, text)
-    return ImportResult(rig_path, mesh_path, weights_path, bone_names, len(vertices), renorm, warnings)
+    show_paths, reports = _write_shows(curves, clip_tracks, rig_path, out_dir, name, path,
+                                       spec.control_rate_hz, tolerance_deg, warnings)
+    return ImportResult(rig_path, mesh_path, weights_path, bone_names, len(vertices), renorm, warnings,
+                        show_paths, reports, proposed)

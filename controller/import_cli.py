@@ -1,7 +1,6 @@
-"""`puppetrig import MODEL --map MAP --out DIR`: a skinned glTF model (Blender) -> rig, shell and weights.
+"""`puppetrig import MODEL --map MAP --out DIR`: a skinned, animated glTF model (Blender) -> rig, shell, weights, shows.
 
 The conversion is `controller.gltf_import.import_gltf`; this module only parses and reports.
-Animations (glTF actions -> shows) are not imported yet.
 """
 
 from __future__ import annotations
@@ -10,25 +9,36 @@ import sys
 
 
 def add_import_parser(sub) -> None:
+    from .gltf_import import TOLERANCE_DEG
+
     imp = sub.add_parser(
-        "import", help="import a skinned glTF model (.glb / .gltf) as a rig, shell mesh and weights",
+        "import", help="import a skinned glTF model (.glb / .gltf) as a rig, shell mesh, weights and shows",
         description="Read a glTF 2.0 model with exactly one skin (one armature): every skin joint becomes a bone "
                     "(frame = the joint's rest frame), the joints named in --map get a hinge and a servo, the "
-                    "others are fixed. Writes DIR/NAME.yaml (the rig), DIR/NAME.ply (the shell in the rest pose) "
-                    "and DIR/NAME.weights.npz (its skin weights). Animations are not imported.")
+                    "others are fixed. Writes DIR/NAME.yaml (the rig), DIR/NAME.ply (the shell in the rest pose), "
+                    "DIR/NAME.weights.npz (its skin weights) and DIR/NAME.CLIP.show.yaml per animation clip. "
+                    "A mapped joint's angle is its rotation's twist about the mapped axis; what the hinge cannot "
+                    "do (the swing) is reported per clip and joint. Shows keep the clip's own keys where they "
+                    "are exact (STEP, or LINEAR about the axis alone), else linear keys within --tolerance-deg. "
+                    "A range_deg in the map is kept and the shows clamped to it (with a warning); without one "
+                    "the import proposes a range from the clips, within the servo's travel.")
     imp.add_argument("model", help="the .glb, or .gltf with its .bin beside it")
     imp.add_argument("--map", dest="mapping", metavar="MAP",
-                     help="servo mapping YAML: joints: {<glTF joint>: {name, axis, range_deg, max_speed_dps, "
-                          "max_accel_dps2, servo: {id, model}}} (default: no joints, every bone fixed)")
-    imp.add_argument("--out", required=True, metavar="DIR", help="folder to write the rig, mesh and weights into")
+                     help="servo mapping YAML: joints: {<glTF joint>: {name, axis, range_deg (optional), "
+                          "max_speed_dps, max_accel_dps2, servo: {id, model}}} (default: no joints, every bone fixed)")
+    imp.add_argument("--out", required=True, metavar="DIR",
+                     help="folder to write the rig, mesh, weights and shows into")
     imp.add_argument("--name", help="rig and file name (default: the mapping's `name`, else the model's stem)")
+    imp.add_argument("--tolerance-deg", type=float, default=TOLERANCE_DEG, metavar="DEG",
+                     help="a sampled show stays within DEG of the clip's angle at every control tick "
+                          f"(default {TOLERANCE_DEG:g})")
     imp.set_defaults(func=cmd_import)
 
 
 def cmd_import(args) -> int:
     from .gltf_import import import_gltf
 
-    result = import_gltf(args.model, args.mapping, args.out, name=args.name)
+    result = import_gltf(args.model, args.mapping, args.out, name=args.name, tolerance_deg=args.tolerance_deg)
     for line in result.warnings:
         print(f"import: warning: {line}", file=sys.stderr)
     if result.renormalized:
@@ -36,5 +46,20 @@ def cmd_import(args) -> int:
               "normalized", file=sys.stderr)
     print(f"import: wrote {result.rig_path} ({len(result.bone_names)} bones), {result.mesh_path} "
           f"({result.n_vertices} vertices), {result.weights_path}")
-    print(f"import: check it with `puppetrig check {result.rig_path}`")
+    for joint, (lo, hi) in result.proposed_ranges.items():
+        print(f"import: {joint}: range_deg proposed {lo:g}..{hi:g} from the clips; narrow it to what the "
+              "mechanism allows")
+    rate = _control_rate(result.rig_path)
+    for report in result.joints:
+        print(f"import: clip {report.clip!r}: {report.joint}: {report.describe(rate, args.tolerance_deg)}")
+    for show in result.show_paths:
+        print(f"import: wrote {show}")
+    print(f"import: check it with `puppetrig check {result.rig_path}`"
+          + (f", play it with `puppetrig play {result.show_paths[0]} --backend dry`" if result.show_paths else ""))
     return 0
+
+
+def _control_rate(rig_path) -> float:
+    from kinematics import load_rig
+
+    return load_rig(rig_path).control_rate_hz

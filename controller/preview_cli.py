@@ -8,6 +8,10 @@ The output's suffix picks what `preview` writes:
   .npz   no rendering: vertices (F, V, 3) float32, the deformed shell; times (F,) s; faces (n, 3)
          int32; angles (F, J) rad; joint_names; method (and with --compare: compare_vertices,
          compare_method); the whole show at --fps, or one frame with --at
+  .glb   no rendering: the show as a skinned, animated glTF 2.0 for Blender or any glTF viewer: the
+  .gltf  bones as joints, the shell with its four heaviest weights, one rotation channel per joint
+         sampled at --fps (default: the rig's control rate), thinned with --tolerance-deg; .gltf
+         writes its .bin beside it. glTF viewers skin with linear blending, whatever --method says
 Animations and the report take frames at t = k / fps for k = 0 .. floor(duration * fps).
 """
 
@@ -21,7 +25,8 @@ from pathlib import Path
 
 METHODS = ("dqs", "lbs", "nearest")  # skin_preview.skinning.METHODS, without importing it here
 WEIGHT_METHODS = ("nearest", "blend", "from-file")
-SUFFIXES = (".png", ".gif", ".mp4", ".npz")
+SUFFIXES = (".png", ".gif", ".mp4", ".npz", ".glb", ".gltf")
+GLTF_SUFFIXES = (".glb", ".gltf")
 DEFAULT_FPS = 20.0
 DEFAULT_SIZE = "640x480"
 #: Frames a show may be cut into: 10 minutes at 60 fps. More is a typo in --fps.
@@ -45,8 +50,12 @@ def add_preview_parser(sub) -> None:
     preview.add_argument("--at", type=float, metavar="T", help="show time of a .png or .npz frame, s "
                                                                  "(default: the middle of the show)")
     preview.add_argument("--sheet", type=int, metavar="N", help="with a .png: a contact sheet of N frames")
-    preview.add_argument("--fps", type=float, default=DEFAULT_FPS,
-                         help=f"frames per second of .gif, .mp4, .npz and --report (default {DEFAULT_FPS:g})")
+    preview.add_argument("--fps", type=float, default=None,
+                         help=f"frames per second of .gif, .mp4, .npz and --report (default {DEFAULT_FPS:g}); "
+                              "samples per second of .glb / .gltf (default: the rig's control rate)")
+    preview.add_argument("--tolerance-deg", type=float, metavar="DEG",
+                         help="with .glb / .gltf: thin each joint's keys to within DEG of the samples "
+                              "(default: keep every sample)")
     preview.add_argument("--size", default=DEFAULT_SIZE, metavar="WxH",
                          help=f"pixels of one panel (default {DEFAULT_SIZE}; --compare doubles the width)")
     preview.add_argument("--skeleton", action="store_true", help="draw the bones inside a translucent shell")
@@ -54,7 +63,7 @@ def add_preview_parser(sub) -> None:
                          help="print per joint the shell's volume change, collapse and bulge under --method and "
                               "LBS (or --compare) over the show")
     preview.add_argument("--quiet", action="store_true", help="no progress bar")
-    preview.add_argument("--out", required=True, metavar="FILE", help="output: .png, .gif, .mp4 or .npz")
+    preview.add_argument("--out", required=True, metavar="FILE", help="output: .png, .gif, .mp4, .npz, .glb or .gltf")
     preview.set_defaults(func=cmd_preview)
 
 
@@ -157,6 +166,12 @@ def cmd_preview(args) -> int:
 
     out = Path(args.out)
     suffix = _check_out(out)
+    if suffix in GLTF_SUFFIXES:
+        return _export_gltf(args, out)
+    if args.tolerance_deg is not None:
+        raise ConfigError([f"--tolerance-deg: thins the keys of a .glb or .gltf, not of a {suffix}"])
+    if args.fps is None:
+        args.fps = DEFAULT_FPS
     width, height = _parse_size(args.size)
     if args.compare is not None and args.compare == args.method:
         raise ConfigError([f"--compare: {args.compare} is already the --method; compare with another of "
@@ -180,6 +195,39 @@ def cmd_preview(args) -> int:
                 f"{panel}, in {elapsed:.1f} s")
     print(f"wrote {out}: {what}, {' | '.join(methods)} skinning of {shell.n_vertices} vertices")
     if args.report:
+        _report(show, shell, args)
+    return 0
+
+
+def _export_gltf(args, out: Path) -> int:
+    from kinematics import ConfigError
+    from skin_preview.shell import shell_for
+
+    from .gltf_export import export_gltf
+    from .show import load_show
+
+    for flag, value, why in (("--at", args.at, "a glTF animation spans the whole show"),
+                             ("--sheet", args.sheet, "a contact sheet is a .png"),
+                             ("--compare", args.compare, "a glTF file holds one skin, which the viewer skins")):
+        if value is not None:
+            raise ConfigError([f"{flag}: not with {out.suffix}: {why}"])
+    if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
+        raise ConfigError([f"--fps: {args.fps:g} must be a positive number"])
+    if args.tolerance_deg is not None and not (math.isfinite(args.tolerance_deg) and args.tolerance_deg > 0):
+        raise ConfigError([f"--tolerance-deg: {args.tolerance_deg:g} must be a positive number of degrees"])
+    show = load_show(args.show, rig_path=args.rig)
+    fps = args.fps if args.fps is not None else show.rig.control_rate_hz
+    if args.fps is not None and show.duration * fps + 1 > MAX_FRAMES:  # a typo in --fps, not a long show
+        raise ConfigError([f"--fps: {fps:g} gives {int(show.duration * fps) + 1} samples over {show.duration:g} s; "
+                           f"the most is {MAX_FRAMES}"])
+    shell = shell_for(show.rig, args.weights)
+    result = export_gltf(show, shell, out, fps=fps, tolerance_deg=args.tolerance_deg)
+    thinned = f", thinned to within {args.tolerance_deg:g} deg" if args.tolerance_deg is not None else ""
+    print(f"wrote {out}: {result.n_bones} bones, {result.n_vertices} shell vertices, animation {show.name!r} "
+          f"of {show.duration:g} s: {result.n_keys} rotation keys over {show.rig.n_joints} joints, sampled at "
+          f"{fps:g} Hz{thinned} (viewers skin it with linear blending)")
+    if args.report:
+        args.fps = fps if args.fps is not None else DEFAULT_FPS
         _report(show, shell, args)
     return 0
 

@@ -84,7 +84,12 @@ def _cylinder(pose):
     return mesh, np.array(faces), joints, weights
 
 
-def _model(tmp_path, fmt="glb", skins=1, ushort=False, stride=False, name="puppet", pose="exact"):
+def _model(tmp_path, fmt="glb", skins=1, ushort=False, stride=False, name="puppet", pose="exact", animations=()):
+    """The two-bone cylinder: nodes 0 root and 1 arm (the skin's joints), 2 body (the mesh), 3 armature.
+
+    animations: clips ``{"name": str, "channels": [(node, path, interpolation, times (K,), values)]}``,
+    values (K, W), or (3K, W) [in-tangent, value, out-tangent] per key for CUBICSPLINE; stored as float32.
+    """
     mesh, faces, joints, weights = _cylinder(pose)
     if ushort:
         q = np.round(weights * 65535).astype(np.uint16)
@@ -126,6 +131,17 @@ def _model(tmp_path, fmt="glb", skins=1, ushort=False, stride=False, name="puppe
     a_w = acc(view(weights_bytes), wtype, g.VEC4, len(mesh), normalized=ushort)
     ibm_f = ibm.transpose(0, 2, 1).astype(np.float32)  # column-major
     a_ibm = acc(view(ibm_f.tobytes()), g.FLOAT, g.MAT4, 2)
+    anims = []
+    for clip in animations:
+        samplers, channels = [], []
+        for node, path_, interp, times, values in clip["channels"]:
+            t32, v32 = np.asarray(times, np.float32), np.asarray(values, np.float32)
+            a_in = acc(view(t32.tobytes()), g.FLOAT, g.SCALAR, len(t32), min=[float(t32.min())], max=[float(t32.max())])
+            a_out = acc(view(v32.tobytes()), g.FLOAT, {3: g.VEC3, 4: g.VEC4}[v32.shape[1]], len(v32))
+            samplers.append(g.AnimationSampler(input=a_in, output=a_out, interpolation=interp))
+            channels.append(g.AnimationChannel(sampler=len(samplers) - 1,
+                                               target=g.AnimationChannelTarget(node=node, path=path_)))
+        anims.append(g.Animation(name=clip["name"], samplers=samplers, channels=channels))
     blob = b"".join(blobs)
     prim = g.Primitive(attributes=g.Attributes(POSITION=a_pos, NORMAL=a_nrm, JOINTS_0=a_j, WEIGHTS_0=a_w),
                        indices=a_idx, mode=4)
@@ -137,7 +153,7 @@ def _model(tmp_path, fmt="glb", skins=1, ushort=False, stride=False, name="puppe
     ]
     skin_list = [g.Skin(joints=[0, 1], inverseBindMatrices=a_ibm) for _ in range(skins)]
     model = g.GLTF2(asset=g.Asset(version="2.0"), scene=0, scenes=[g.Scene(nodes=[3])], nodes=nodes,
-                    meshes=[g.Mesh(primitives=[prim])], skins=skin_list, accessors=accessors,
+                    meshes=[g.Mesh(primitives=[prim])], skins=skin_list, accessors=accessors, animations=anims,
                     bufferViews=views, buffers=[g.Buffer(byteLength=len(blob))])
     path = tmp_path / f"{name}.{fmt}"
     if fmt == "glb":
@@ -151,9 +167,9 @@ def _model(tmp_path, fmt="glb", skins=1, ushort=False, stride=False, name="puppe
     return path, pos32.astype(np.float64), joints, weights, ibm_f.transpose(0, 2, 1).astype(np.float64)
 
 
-def _import(tmp_path, **kw):
+def _import(tmp_path, mapping=MAPPING, **kw):
     path, *rest = _model(tmp_path, **kw)
-    (tmp_path / "servos.yaml").write_text(MAPPING)
+    (tmp_path / "servos.yaml").write_text(mapping)
     out = tmp_path / "out"
     out.mkdir(exist_ok=True)
     result = import_gltf(path, tmp_path / "servos.yaml", out)
@@ -243,3 +259,15 @@ def test_cli_import(tmp_path, capsys):
     assert args.func(args) == 0
     assert (tmp_path / "puppet.yaml").is_file() and (tmp_path / "puppet.weights.npz").is_file()
     assert "wrote" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("edit, needles", [
+    (("axis: binormal", "axis: sideways"), ("servos.yaml: joints.arm.axis", "'sideways' is not an axis")),
+    (("model: XM430-W350", "model: XM430"), ("servos.yaml: joints.arm.servo.model", "unknown servo model")),
+    (("range_deg: [-90, 90]", "range_deg: [90, -90]"), ("servos.yaml: joints.arm.range_deg", "min 90")),
+])
+def test_bad_joint_fields_are_named_in_the_mapping(tmp_path, edit, needles):
+    """The rig check's lines about a mapped joint name the mapping's field, where the puppeteer wrote it (#8)."""
+    path, *_ = _model(tmp_path)
+    (tmp_path / "servos.yaml").write_text(MAPPING.replace(*edit))
+    _one_line_error(lambda: import_gltf(path, tmp_path / "servos.yaml", tmp_path), *needles)
