@@ -5,14 +5,14 @@ Commands:
                    with --sim, preflight the show on the MuJoCo puppet
   play SHOW        play a show: dry run, MuJoCo (sim), emulated servos (mock) or real ones (dynamixel)
   sim export RIG OUT.xml   write the rig's MuJoCo model, to open in MuJoCo's viewer
-  preview SHOW --out FILE   render the skinned shell through a show (PNG, contact sheet, GIF, MP4, NPZ)
+  preview SHOW --out FILE   render or export the skinned shell through a show (PNG, GIF, MP4, NPZ, glTF)
   weights RIG      compute the shell's skin weights and write them for inspection
   scan             find the servos on a bus: ID, model, firmware, baud
   reboot RIG --joint NAME   reboot a servo to clear a latched hardware error
   emulate RIG      serve the rig's servos on a virtual Protocol 2.0 bus (a pseudo-terminal)
-  live RIG         drive the puppet live from OSC (QLab, TouchOSC) or a MIDI fader box, through the safety layer
+  live RIG         the live desk in a browser (sliders, shell, teach mode), OSC and MIDI, through the safety layer
   calibrate RIG    set each joint's zero_ticks, direction and range by moving the puppet by hand
-  import MODEL.glb --map servos.yaml --out DIR   a rigged, skinned glTF as a rig, a shell and its weights
+  import MODEL.glb --map servos.yaml --out DIR   a rigged, skinned, animated glTF as a rig, a shell and shows
 
 Every command takes --help. Exit status: 0 fine, 1 a preflight (check --sim) failed, 2 a bad file or argument,
 3 a start refused (a servo far outside its range), 4 a bus or servo fault,
