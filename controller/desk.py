@@ -17,7 +17,9 @@ acceleration limits, the soft start, the watchdog; see `controller.live`). On it
 Threads: viser calls the callbacks on its own threads; `_refresh` runs in a thread of its own at
 `REFRESH_HZ`, reading `controller.state()` and pushing what changed. A slider value set by the desk
 (following a pose move) comes back as an update with no client, which is ignored, so only the
-puppeteer's hand moves a target. With no browser connected the puppet holds.
+puppeteer's hand moves a target. While a page is open the desk counts as a present input (a slider
+let go at its target is still reached, however long the joint takes; the controller's watchdog is
+for inputs that fall silent); when the last page closes the puppet holds at once.
 """
 
 from __future__ import annotations
@@ -432,6 +434,8 @@ class Desk:
         period, next_present = 1.0 / REFRESH_HZ, 0.0
         while not self._halt.wait(period):
             try:
+                if self._clients > 0:  # an open page is a present input, even with its sliders still
+                    self.controller.keepalive()
                 state = self.controller.state()
                 now = time.monotonic()
                 if now >= next_present:

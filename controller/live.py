@@ -277,6 +277,16 @@ class LiveController:
             raise ValueError(f"a pose of angles must have shape ({n},) radians, got {goal.shape}")
         return goal
 
+    def keepalive(self) -> None:
+        """An input that is there but has nothing new to say (a desk page open, its sliders still).
+
+        Renews the watchdog's clock without counting an input: a slider let go at its target must
+        still be reached, however long the joint takes. It never lifts a hold the watchdog made.
+        """
+        with self._lock:
+            if self._mode == LIVE and not self._watchdog:
+                self._last_input_t = self.clock.now()
+
     def hold_inputs(self, reason: str) -> None:
         """Hold now, as the watchdog does (brake to rest where each joint can), ending any pose move or show.
 

@@ -134,6 +134,7 @@ class DynamixelBackend(Backend):
         self._present_ticks = np.zeros(rig.n_joints)
         self._slow: dict[Item, np.ndarray] = {}
         self._torque = np.zeros(rig.n_joints, dtype=bool)
+        self._goal_lo = self._goal_hi = None  # the Min/Max Position Limits written at open, ticks (J,)
 
     @property
     def torque_on(self) -> bool:
@@ -260,6 +261,9 @@ class DynamixelBackend(Backend):
         lo, hi = self.map.position_limits(self.rig)
         lo = np.minimum(lo, np.floor(present_ticks)).astype(np.int64)
         hi = np.maximum(hi, np.ceil(present_ticks)).astype(np.int64)
+        # Goals are clipped to the limits as written: a goal at a range end rounds to the nearest
+        # tick, which can be half a tick past the inward-rounded limit, and the servo drops it.
+        self._goal_lo, self._goal_hi = lo.copy(), hi.copy()
         for j, joint in enumerate(self.rig.joints):
             servo = joint.servo
             self._write(j, Item.TORQUE_ENABLE, 0)
@@ -386,7 +390,10 @@ class DynamixelBackend(Backend):
                           errors=tuple(j.fault for j in self.joints))
 
     def write_goals(self, angles) -> None:
-        self._sync_write(Item.GOAL_POSITION, self.map.to_ticks(angles))
+        ticks = self.map.to_ticks(angles)
+        if self._goal_lo is not None:
+            ticks = np.clip(ticks, self._goal_lo, self._goal_hi)
+        self._sync_write(Item.GOAL_POSITION, ticks)
 
     def hold(self) -> None:
         if self.port is None:

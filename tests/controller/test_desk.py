@@ -135,7 +135,18 @@ def open_page(browser, desk):
     page = browser.new_page(viewport={"width": 1280, "height": 900})
     page.goto(desk.url)
     page.get_by_role("slider").first.wait_for(timeout=30000)
+    assert _poll(lambda: desk._clients > 0)  # the page's websocket is in: its inputs will arrive
     return page
+
+
+def press_on_slider(page, desk, j, key, expect_deg):
+    """Focus joint j's slider and press `key` until the desk has the value (a re-render can drop focus)."""
+    for _ in range(3):
+        page.get_by_role("slider").nth(j).focus()
+        page.keyboard.press(key)
+        if _poll(lambda: abs(desk._sliders[j].value - expect_deg) < 0.05, timeout_s=5):
+            return
+    raise AssertionError(f"the slider of joint {j} did not reach {expect_deg} (at {desk._sliders[j].value})")
 
 
 def _poll(predicate, timeout_s=10.0):
@@ -158,15 +169,14 @@ def test_branches_group_the_joints_by_limb():
 
 # --- browser end to end --------------------------------------------------------------------------
 def test_a_slider_moves_the_servo_within_its_limits_and_the_page_shows_the_shell(browser, desk_on_mock, tmp_path):
-    desk, ctl, backend = desk_on_mock()
+    # The CLI's input timeout: the open page keeps the move going after the key is let go.
+    desk, ctl, backend = desk_on_mock(timeout=0.5)
     rig = ctl.rig
     ids = [j.servo.id for j in rig.joints]
     page = open_page(browser, desk)
     with BusGoalWatch(backend.bus, ids) as watch:
-        elbow = page.get_by_role("slider").nth(1)
-        elbow.focus()
-        page.keyboard.press("End")  # the slider jumps to the elbow's top, 135 degrees
-        assert _poll(lambda: math.degrees(ctl.state().present[1]) > 134.0, timeout_s=15)
+        press_on_slider(page, desk, 1, "End", 135.0)  # the slider jumps to the elbow's top, 135 degrees
+        assert _poll(lambda: math.degrees(ctl.state().present[1]) > 134.0, timeout_s=15), ctl.state()
         time.sleep(0.2)
     goals_deg = ticks_to_deg(rig, 1, np.array(watch.samples)[:, 1])
     assert goals_deg.max() == pytest.approx(135.0, abs=0.1)
@@ -303,3 +313,44 @@ def test_closing_the_last_page_holds_the_puppet(desk_on_mock):
     time.sleep(0.3)
     held = ctl.state().target[2]
     assert math.degrees(held) < 150.0 - 1.0  # braked to rest where it could, not carried on
+
+
+def test_the_desk_calibrates_a_reversed_offset_joint(tmp_path):
+    """The desk's per-joint calibration finds a shoulder servo mounted reversed (-1) at tick 2400."""
+    rig_path = tmp_path / "arm3.yaml"
+    shutil.copy(ARM3, rig_path)
+    rig = load_rig(rig_path)  # says direction +1, zero 2048: wrong for this shoulder
+    true_ticks = lambda deg: 2400 - deg * 4096 / 360.0  # noqa: E731
+    backend = MockBackend(rig, physics=False, positions_ticks={1: 2400, 2: 2048, 3: 2048})
+    ctl = LiveController(rig, backend, clock=MonotonicClock(), input_timeout_s=10.0)
+    with ctl:
+        ctl.start()
+        desk = Desk(ctl, port=0, shell=False).start()
+        try:
+            desk._cal_joint.value = "shoulder"
+            desk._cal_begin()
+            assert not backend.torque_mask[0]
+
+            def hand(deg):
+                backend.bus.move_by_hand(1, true_ticks(deg))
+                raw = lambda: desk._raw_ticks(ctl.state().present)[0]  # noqa: E731
+                assert _poll(lambda: abs(raw() - true_ticks(deg)) < 1.0)
+
+            hand(0.0)
+            desk._cal_mark("rest")
+            hand(25.0)
+            desk._cal_mark("positive")
+            desk._cal_toggle_sweep()
+            for deg in np.linspace(-80, 95, 12):
+                hand(deg)
+            message = desk._cal_toggle_sweep()
+            assert "zero_ticks 2400, direction -1" in message
+            desk._cal_write()
+        finally:
+            desk.close()
+    calibrated = load_rig(rig_path)
+    servo = calibrated.joints[0].servo
+    assert (servo.zero_ticks, servo.direction) == (2400, -1)
+    lo, hi = np.degrees([calibrated.joints[0].lower, calibrated.joints[0].upper])
+    assert -77.5 <= lo <= -76 and 91 <= hi <= 92.5
+    assert (tmp_path / "arm3.yaml.bak").read_text() == ARM3.read_text()

@@ -325,3 +325,17 @@ def test_threaded_loop_on_the_real_clock(rig):
     assert not ctl.running and backend.stopped_with == rig.on_stop and backend.events[-1] == "close"
     goals = np.array(backend.goals)
     assert check_commands(goals, limits_of(rig), rig.dt, np.zeros(3)) == []
+
+
+def test_keepalive_lets_a_slow_move_finish_but_never_lifts_a_hold(rig):
+    ctl, backend = make(rig, timeout=0.5)
+    ctl.set_joint("wrist", 150.0)  # 0.8 s away at 240 deg/s: longer than the input timeout
+    for _ in range(150):
+        ctl.keepalive()
+        ctl.run(max_ticks=1)
+        ctl.clock.sleep_until(ctl.clock.now())
+    assert math.degrees(ctl.state().command[2]) == pytest.approx(150.0, abs=1e-6)
+    ctl.run(max_ticks=60)  # no keepalive: the watchdog holds
+    assert ctl.state().watchdog
+    ctl.keepalive()
+    assert ctl.state().watchdog

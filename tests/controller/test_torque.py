@@ -94,3 +94,17 @@ def test_backends_without_per_joint_torque_refuse_a_partial_mask():
         b.torque([0], False)
     b.torque(np.ones(3, dtype=bool), False)
     assert not b.torque_on
+
+
+def test_a_goal_at_the_range_end_is_clipped_to_the_written_limit_not_dropped():
+    # arm3's wrist ends at 150 deg = 1706.67 ticks from zero: the limit is rounded in to 3754, the
+    # goal's nearest tick would be 3755, which a servo refuses (it would keep its previous goal).
+    rig = load_rig(ARM3)
+    wrist = rig.joints[2]
+    with MockBackend(rig, physics=False) as backend:
+        backend.read_state()
+        backend.write_goals(np.array([0.0, 0.0, wrist.upper]))
+        servo = backend.bus.servo(wrist.servo.id)
+        limit = servo.read(Item.MAX_POSITION_LIMIT)
+        assert limit == 2048 + math.floor(150 / 360 * 4096)
+        assert servo.read(Item.GOAL_POSITION) == limit
