@@ -10,7 +10,7 @@ Data form
   animation: its channels, nothing else.
 - :func:`sample_channel`: values ``(T, W)`` at sample times ``t (T,)``.
 - :func:`local_matrices` ``(T, n, 4, 4)`` of some nodes over time, :func:`world_over_time` down
-  their hierarchy.
+  their hierarchy, with an optional ``(4, 4)`` at its roots (the import's +Y up -> +Z up turn).
 - :func:`joint_rotations`: per rig bone its rotation relative to its rest ``(T, M, 4)``; and
   :func:`joint_curves`: its angle ``(T, M)`` radians about its axis and the angle the projection
   lost ``(T, M)`` radians. Quaternions here are ours, **(w, x, y, z)** (:mod:`kinematics.quat`).
@@ -32,6 +32,9 @@ Conventions
   rotation in its parent's frame), so the rig's ``Rot(axis, θ)`` is ``Q`` when ``Q`` turns about
   the axis alone. Otherwise ``Q = swing · twist`` (swing-twist decomposition): the twist about the
   axis is the joint's angle, and the swing's angle is what the hinge cannot do (the lost angle).
+- A turn ``R`` of the whole world cancels in ``Q``: ``F -> R F`` and ``P -> R P``, or for a root
+  bone (``P`` the identity) ``R_rest -> R R_rest``. So the angles do not depend on which way the
+  world's up is, as long as the rest frames and the animated world matrices turn together.
 """
 
 from __future__ import annotations
@@ -182,12 +185,19 @@ def local_matrices(static_local: np.ndarray, static_trs: dict, channels, t) -> n
     return out
 
 
-def world_over_time(local: np.ndarray, parents) -> np.ndarray:
-    """World matrices (T, n, 4, 4) from local ones (T, n, 4, 4); ``parents[i]`` an index or -1."""
+def world_over_time(local: np.ndarray, parents, root: np.ndarray | None = None) -> np.ndarray:
+    """World matrices (T, n, 4, 4) from local ones (T, n, 4, 4); ``parents[i]`` an index or -1.
+
+    root : (4, 4) float64, applied at the roots (``parents[i] == -1``), so every world is ``root · W``:
+    the import's turn from glTF's +Y up to the rig's +Z up (:data:`controller.gltf_import.Y_UP_TO_Z_UP`).
+    """
     world = np.empty_like(local)
     for i in _parents_first(parents):
         p = parents[i]
-        world[:, i] = local[:, i] if p < 0 else world[:, p] @ local[:, i]
+        if p >= 0:
+            world[:, i] = world[:, p] @ local[:, i]
+        else:
+            world[:, i] = local[:, i] if root is None else root @ local[:, i]
     return world
 
 

@@ -4,11 +4,14 @@
 
 - nodes ``0 .. B-1``: the rig's bones in file order, named as the bones, children as in the rig; a
   node's translation and rotation are its bone's offset ``T(attach) · R_rest`` (the root's
-  ``T(origin) · [tangent | normal | binormal]``), no scale, so the node hierarchy at rest is
-  ``rig.rest()``. Node ``B``: the shell mesh, skinned, at the scene root (glTF skinning ignores
-  its transform).
+  ``T(origin) · [tangent | normal | binormal]``), no scale, so the node hierarchy below node
+  ``B + 1`` is ``rig.rest()`` at rest. Node ``B``: the shell mesh, skinned (glTF skinning ignores
+  its transform). Node ``B + 1``, the only scene root, named as the rig: the turn from the rig's
+  world to glTF's (see Coordinates), its children the root bone and the mesh node, as Blender
+  exports an armature.
 - one skin: joints = every bone (joint i = node i), inverse bind matrices ``rig.rest()^-1``,
-  skeleton = the root bone.
+  skeleton = the root bone. The mesh's vertices are the rig's, so ``jointWorld · IBM`` is the turn
+  at rest and a viewer draws the shell turned as the bones are.
 - the mesh: the shell at rest (``POSITION``, ``NORMAL``, triangles), ``JOINTS_0`` / ``WEIGHTS_0``
   its four heaviest influences, renormalized.
 - one animation named as the show: per jointed bone a LINEAR ``rotation`` channel,
@@ -18,9 +21,19 @@
   is within the tolerance of the samples; keys are at most MAX_KEY_STEP_DEG apart, because
   slerp takes the shorter way round.
 
-Coordinates are the rig's (metres, the rig's world frame as glTF's world frame), the inverse of
-what `puppetrig import` reads, so import -> export -> import gives the same rig. glTF viewers
-skin with linear blending (the specification's), not puppetrig's dual quaternions.
+Coordinates
+-----------
+Metres. Rigs are +Z up, glTF is +Y up with +Z to the front (glTF 2.0, "Coordinate System and
+Units"). The scene root node holds the inverse of the import's turn
+(:data:`controller.gltf_import.Y_UP_TO_Z_UP`), -90 deg about x: ``(x, y, z)_rig -> (x, z, -y)_glTF``,
+rotation ``(x, y, z, w) = (-sqrt(1/2), 0, 0, sqrt(1/2))``; everything below it (bone offsets,
+vertices, normals, inverse bind matrices, the animated rotations) stays in the rig's terms. So the
+glTF world of every node is ``R^-1 · rig.forward(θ)``: Blender's importer turns glTF back to +Z up
+and shows the puppet upright (the scene root becomes the armature object, with a -90 deg rotation
+about x that its bones' rest frames undo), and import -> export -> import gives the same rig and
+angles.
+``up="z"`` writes no turn (the rig's world as glTF's; ``puppetrig import --up z`` reads it back).
+glTF viewers skin with linear blending (the specification's), not puppetrig's dual quaternions.
 """
 
 from __future__ import annotations
@@ -37,6 +50,9 @@ __all__ = ["INFLUENCES", "MAX_KEY_STEP_DEG", "ExportResult", "export_gltf", "sam
 
 #: glTF's JOINTS_0 / WEIGHTS_0 hold four influences a vertex (more need JOINTS_1, which few viewers read).
 INFLUENCES = 4
+#: The scene root's rotation, (x, y, z, w): -90 deg about x, the rig's +Z up -> glTF's +Y up, the
+#: inverse of controller.gltf_import.Y_UP_TO_Z_UP. JSON keeps it as float64.
+Z_UP_TO_Y_UP_XYZW = (-float(np.sqrt(0.5)), 0.0, 0.0, float(np.sqrt(0.5)))
 #: Largest turn of a joint between two keys: slerp goes the shorter way, so two keys 180 deg or more
 #: apart would turn the wrong way; 90 leaves room for the rest rotation's rounding.
 MAX_KEY_STEP_DEG = 90.0
@@ -61,13 +77,20 @@ def sample_times(duration: float, fps: float) -> np.ndarray:
     return times if duration - times[-1] <= 1e-9 else np.append(times, duration)
 
 
-def export_gltf(show, shell, out, fps: float | None = None, tolerance_deg: float | None = None) -> ExportResult:
+def export_gltf(show, shell, out, fps: float | None = None, tolerance_deg: float | None = None,
+                up: str = "y") -> ExportResult:
     """Write `show` on its rig with the `shell` (skin_preview.shell.ShellMesh) to `out` (.glb or .gltf).
 
     fps : samples a second (default: the rig's control rate). tolerance_deg : thin each channel
-    to within this of the samples (default: keep every sample). Raises ConfigError (one line).
+    to within this of the samples (default: keep every sample). up : "y" (glTF's standard: the
+    scene root turns the rig's +Z up to +Y up) or "z" (no turn). Raises ConfigError (one line).
     """
     import pygltflib as g  # heavy: only here
+
+    from .gltf_import import UP_AXES
+
+    if up not in UP_AXES:
+        raise ConfigError([f"up: {up!r} is not one of {', '.join(UP_AXES)}"])
 
     out = Path(out)
     rig = show.rig
@@ -76,9 +99,11 @@ def export_gltf(show, shell, out, fps: float | None = None, tolerance_deg: float
     doc, blob = _Builder(g), None
     nodes = _bone_nodes(g, rig)
     mesh_node = g.Node(name=f"{rig.name}_shell", mesh=0, skin=0)
-    doc.gltf.nodes = nodes + [mesh_node]
     root = next(b.index for b in rig.bones if b.parent < 0)
-    doc.gltf.scenes = [g.Scene(name=rig.name, nodes=[root, len(nodes)])]
+    turn = Z_UP_TO_Y_UP_XYZW if up == "y" else (0.0, 0.0, 0.0, 1.0)
+    scene_root = g.Node(name=rig.name, rotation=list(turn), children=[root, len(nodes)])
+    doc.gltf.nodes = nodes + [mesh_node, scene_root]
+    doc.gltf.scenes = [g.Scene(name=rig.name, nodes=[len(nodes) + 1])]
     doc.gltf.scene = 0
     doc.gltf.meshes = [g.Mesh(name=f"{rig.name}_shell", primitives=[_primitive(g, doc, shell, rig)])]
     ibm = np.linalg.inv(rig.rest()).transpose(0, 2, 1)  # column-major, as glTF stores a MAT4

@@ -7,18 +7,33 @@
 - ``<name>.weights.npz``: its skin weights (:func:`skin_preview.save_weights`, keyed by bone name);
 - ``<name>.<clip>.show.yaml``: one show per animation clip (glTF animation) that moves a mapped joint.
 
+Coordinates
+-----------
+glTF is +Y up, its +Z the front (toward the viewer) (glTF 2.0, "Coordinate System and Units");
+Blender's exporter turns Blender's +Z up into that. Rigs, the MuJoCo simulation (gravity along -Z)
+and the preview are +Z up. So the import turns the file's world once, at the scene roots, by
+``Y_UP_TO_Z_UP`` = R, +90 deg about x: ``(x, y, z)_glTF -> (x, -z, y)_rig`` (glTF +Y -> +Z,
+glTF +Z -> -Y; on a file from Blender, Blender's own coordinates). Every node's world matrix is
+``R · W`` (``W`` the glTF hierarchy's): the bones' rest frames, the root's origin and axes, the
+placed shell and the clips' world matrices all turn with it. What is relative to a joint does not:
+its local axes (tangent, normal, binormal are the glTF joint's x, y, z), so a mapped ``axis`` means
+what it meant in the file, the rest rotations and attach points between bones, and the angles of
+the shows, which are the same with and without the turn. ``up="z"`` (``--up z``) is for a file that
+is +Z up already (some tools export so; Blender with "+Y Up" unticked): its coordinates are kept.
+
 Conventions
 -----------
 - Exactly one skin. Its joints (``skin.joints``) become bones, in that order; a bone's parent is
   the nearest ancestor node that is also a joint. Non-joint nodes between joints are folded into
   the child's ``attach`` / ``rest_deg``. Several root joints get a synthetic fixed root bone ``root``
   at the world origin.
-- World rest matrices: the node hierarchy's TRS or ``matrix`` products (the whole ancestor chain,
-  joints or not). The skinned mesh node's own transform is ignored (glTF 2.0 spec, "Skins").
+- World rest matrices: R times the node hierarchy's TRS or ``matrix`` products (the whole ancestor
+  chain, joints or not). The skinned mesh node's own transform is ignored (glTF 2.0 spec, "Skins").
 - Bone frame = the joint's world rest frame (glTF's local x, y, z become tangent, normal, binormal),
   its 3x3 orthonormalized by polar decomposition (SVD). A scaled joint therefore loses its scale
   in the rig (the rig has no scale) and `ImportResult.warnings` says so; with no scale the rig's
-  ``Rig.rest()`` equals the glTF joints' world matrices (checked to 1e-9 before anything is written).
+  ``Rig.rest()`` equals the glTF joints' world matrices turned by R, ``R · W`` (checked to 1e-9
+  before anything is written).
   glTF joint frames do not point their x axis at the child, so the bone's drawn segment
   ``(0,0,0)->(length,0,0)`` need not reach the child; FK is exact regardless because every child
   has an explicit ``attach``.
@@ -27,10 +42,11 @@ Conventions
   the local axes, in whichever of the six axis orders keeps the middle angle farthest from 90 deg
   (away from gimbal lock).
 - Mesh rest placement: each vertex v (mesh space) is placed where glTF draws it at the rest pose,
-  ``sum_i w_i · W_i · IBM_i · v`` (W_i the joint's world rest matrix, IBM_i its inverse bind matrix,
-  identity when absent). When the bind pose is the rest pose (``W_i · IBM_i`` equal for all joints,
-  as Blender exports) LBS of the imported shell reproduces glTF's skinning exactly; otherwise a
-  warning is added.
+  turned by R, ``R · sum_i w_i · W_i · IBM_i · v`` (W_i the joint's world rest matrix in the file,
+  IBM_i its inverse bind matrix, identity when absent). When the bind pose is the rest pose
+  (``W_i · IBM_i`` equal for all joints, as Blender exports) LBS of the imported shell reproduces
+  glTF's skinning exactly (turned by R); otherwise a warning is added. The file's NORMALs are not
+  read: the shell's normals come from its faces, which turn with the vertices.
 - Weights (JOINTS_0/WEIGHTS_0, and _1) are renormalized to sum 1; the vertices that were off by
   more than 1e-3 are counted in a warning. A vertex with no weight at all follows the root bone.
 
@@ -38,7 +54,7 @@ Animation (the maths is in :mod:`controller.gltf_anim`)
 -------------------------------------------------------
 - Every clip is sampled on its grid (:func:`controller.gltf_anim.clip_grid`: the rig's control ticks,
   the key times and the key intervals' middles), STEP / LINEAR / CUBICSPLINE as the glTF
-  specification says, and the node hierarchy is walked at every sample.
+  specification says, and the node hierarchy is walked at every sample (R at its roots).
 - A mapped joint's angle is the twist, about its mapped axis, of its rotation relative to its parent
   bone and its rest; the swing (what a hinge cannot do) is reported as the angle lost, its largest
   value per clip and joint. Unmapped bones that rotate, and translation or scale of the joints and
@@ -81,6 +97,12 @@ FK_TOLERANCE = 1e-9
 SCALE_TOLERANCE = 1e-6
 #: Weight rows whose sum is off 1 by more than this are counted in the renormalization warning.
 WEIGHT_SUM_TOLERANCE = 1e-3
+#: glTF's world (+Y up, +Z to the front) -> the rig's (+Z up, -Y to the front), (4, 4): +90 deg about x,
+#: ``(x, y, z) -> (x, -z, y)``. Its entries are 0 and ±1, so turning a matrix by it is exact.
+Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+Y_UP_TO_Z_UP.flags.writeable = False
+#: ``--up``: which axis of the file is up (y: the glTF standard; z: a file exported Z-up).
+UP_AXES = ("y", "z")
 
 _COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _NORMALIZE = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
@@ -245,21 +267,39 @@ def node_local_matrix(node) -> np.ndarray:
     return m
 
 
-def world_matrices(gltf, local=None) -> np.ndarray:
-    """World (N, 4, 4) of every node from the hierarchy; `local` (N, 4, 4) overrides the nodes' own."""
+def to_rig_world(up: str) -> np.ndarray:
+    """The rig's world from the file's, (4, 4): ``Y_UP_TO_Z_UP`` for ``up="y"`` (glTF), identity for ``"z"``."""
+    if up not in UP_AXES:
+        raise ConfigError([f"--up: {up!r} is not one of {', '.join(UP_AXES)} (y: glTF's standard +Y up; "
+                           "z: a file exported +Z up)"])
+    return Y_UP_TO_Z_UP if up == "y" else np.eye(4)
+
+
+def describe_up(up: str) -> str:
+    """One line on what the import did with the file's coordinates (the CLI's summary prints it)."""
+    if up == "y":
+        return ("glTF +Y up turned to the rig's +Z up, +90 deg about x: (x, y, z) -> (x, -z, y) "
+                "(--up z if the file is Z-up already)")
+    return "the file taken as +Z up (--up z): coordinates unchanged"
+
+
+def world_matrices(gltf, local=None, root=None) -> np.ndarray:
+    """World (N, 4, 4) of every node from the hierarchy; `local` (N, 4, 4) overrides the nodes' own;
+    `root` (4, 4) is applied at the scene roots (the parentless nodes), so every world is ``root · W``."""
     nodes = gltf.nodes or []
     n = len(nodes)
     if local is None:
         local = np.array([node_local_matrix(nd) for nd in nodes]).reshape(n, 4, 4)
     parent = _parents(gltf)
     world = np.full((n, 4, 4), np.nan)
+    root = np.eye(4) if root is None else np.asarray(root, dtype=float)
 
     def solve(i, depth=0):
         if depth > n:
             raise ConfigError([f"nodes[{i}]: the node hierarchy has a cycle"])
         if np.isnan(world[i, 0, 0]):
             p = parent[i]
-            world[i] = local[i] if p < 0 else solve(p, depth + 1) @ local[i]
+            world[i] = root @ local[i] if p < 0 else solve(p, depth + 1) @ local[i]
         return world[i]
 
     for i in range(n):
@@ -407,6 +447,7 @@ class ImportResult:
     show_paths: list[Path] = field(default_factory=list)
     joints: list[JointReport] = field(default_factory=list)  # one per clip and mapped joint
     proposed_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)  # joint -> range_deg
+    up: str = "y"  # the file's up axis: "y" turned to the rig's +Z (describe_up), "z" kept
 
 
 def _unique_names(gltf, joints: list[int]) -> list[str]:
@@ -718,8 +759,9 @@ def _with_ancestors(nodes, parents) -> list[int]:
     return sorted(out)
 
 
-def _clip_curves(gltf, clips, targets, rate_hz: float) -> list[_Curves]:
-    """Every clip sampled on its grid: the joints' angles and lost angles, walking the node hierarchy."""
+def _clip_curves(gltf, clips, targets, rate_hz: float, root: np.ndarray) -> list[_Curves]:
+    """Every clip sampled on its grid: the joints' angles and lost angles, walking the node hierarchy
+    with `root` (4, 4) at its roots, as the bones' rest frames were."""
     from .gltf_anim import clip_grid, joint_curves, joint_rotations, local_matrices, main_axis, world_over_time
 
     parents = _parents(gltf)
@@ -732,7 +774,7 @@ def _clip_curves(gltf, clips, targets, rate_hz: float) -> list[_Curves]:
         grid, ticks = clip_grid(clip, rate_hz)
         channels = [(index[c.node], c) for c in clip.channels if c.node in index]
         trs = {i: node_trs(gltf.nodes[c.node]) for i, c in channels}
-        world = world_over_time(local_matrices(static, trs, channels, grid), local_parents)
+        world = world_over_time(local_matrices(static, trs, channels, grid), local_parents, root)
         q = joint_rotations(world, index, targets)
         angles, lost = joint_curves(q, targets)
         axes = np.array([main_axis(q[:, m]) for m in range(len(targets))]).reshape(-1, 3)
@@ -990,10 +1032,11 @@ def _shell_arrays(gltf, buffers, skin, skin_i: int, joints, world, where, bone_n
 
 
 def import_gltf(model, mapping, out_dir, name: str | None = None,
-                tolerance_deg: float = TOLERANCE_DEG) -> ImportResult:
+                tolerance_deg: float = TOLERANCE_DEG, up: str = "y") -> ImportResult:
     """Read `model` (.glb / .gltf), the servo `mapping` YAML (or None) and write rig, mesh, weights and
     one show per animation clip into `out_dir`. `tolerance_deg`: how far a sampled show may be from the
-    clip's angle at a control tick. Raises `ConfigError` (one line) on a file that cannot be imported."""
+    clip's angle at a control tick. `up`: the file's up axis, "y" (glTF's; turned to the rig's +Z by
+    ``Y_UP_TO_Z_UP``) or "z" (kept). Raises `ConfigError` (one line) on a file that cannot be imported."""
     from kinematics import rig_from_dict
     from skin_preview.weights import save_weights
 
@@ -1001,6 +1044,7 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
     out_dir = Path(out_dir)
     if not (math.isfinite(tolerance_deg) and tolerance_deg > 0):
         raise ConfigError([f"--tolerance-deg: {tolerance_deg:g} must be a positive number of degrees"])
+    root = to_rig_world(up)
     spec = load_mapping(mapping) if mapping is not None else MappingSpec()
     map_name = Path(mapping).name if mapping is not None else "<no mapping>"
     if not out_dir.is_dir():
@@ -1015,7 +1059,7 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
     if len(set(joints)) != len(joints):
         _fail(path, "skins[0].joints", "a node is listed twice")
     warnings: list[str] = []
-    world = world_matrices(gltf)
+    world = world_matrices(gltf, root=root)
     names = _unique_names(gltf, joints)
     name = name or spec.name or path.stem
     bones, bone_names, frames, where = _bones(gltf, joints, names, spec, world, path, map_name, warnings)
@@ -1025,7 +1069,7 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
     # animation: the clips' angles decide the proposed ranges, so they come before the rig
     node_of = {i: joints[b] for b, i in where.items() if b < len(joints)}
     targets, mapped = _targets(bones, bone_names, frames, node_of, spec)
-    curves = _clip_curves(gltf, read_clips(gltf, buffers, path), targets, spec.control_rate_hz)
+    curves = _clip_curves(gltf, read_clips(gltf, buffers, path), targets, spec.control_rate_hz, root)
     warnings += _motion_warnings(gltf, curves, targets, path, map_name)
     ranges, proposed = _ranges(spec, mapped, curves, path, map_name, warnings)
     for m, _, bone in mapped:
@@ -1048,7 +1092,10 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
                    for cc in curves]
     import yaml
 
-    text = (f"# imported from {path.name} by `puppetrig import`; bone frames are the glTF joints' frames\n"
+    turn = ("turned from glTF's +Y up to +Z up, (x, y, z) -> (x, -z, y)" if up == "y"
+            else "in the file's coordinates (--up z)")
+    text = (f"# imported from {path.name} by `puppetrig import`; bone frames are the glTF joints' frames, "
+            f"{turn}\n"
             + "".join(f"# {j}: range_deg proposed from the clips' angles; narrow it to what the mechanism allows\n"
                       for j in proposed)
             + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120))
@@ -1058,4 +1105,4 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
     show_paths, reports = _write_shows(curves, clip_tracks, rig_path, out_dir, name, path,
                                        spec.control_rate_hz, tolerance_deg, warnings)
     return ImportResult(rig_path, mesh_path, weights_path, bone_names, len(vertices), renorm, warnings,
-                        show_paths, reports, proposed)
+                        show_paths, reports, proposed, up)

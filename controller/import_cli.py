@@ -9,7 +9,7 @@ import sys
 
 
 def add_import_parser(sub) -> None:
-    from .gltf_import import TOLERANCE_DEG
+    from .gltf_import import TOLERANCE_DEG, UP_AXES
 
     imp = sub.add_parser(
         "import", help="import a skinned glTF model (.glb / .gltf) as a rig, shell mesh, weights and shows",
@@ -21,7 +21,9 @@ def add_import_parser(sub) -> None:
                     "do (the swing) is reported per clip and joint. Shows keep the clip's own keys where they "
                     "are exact (STEP, or LINEAR about the axis alone), else linear keys within --tolerance-deg. "
                     "A range_deg in the map is kept and the shows clamped to it (with a warning); without one "
-                    "the import proposes a range from the clips, within the servo's travel.")
+                    "the import proposes a range from the clips, within the servo's travel. glTF is +Y up; "
+                    "rigs, the simulation and previews are +Z up, so the model is turned +90 deg about x, "
+                    "(x, y, z) -> (x, -z, y), at its root (see --up); joint axes and angles do not change.")
     imp.add_argument("model", help="the .glb, or .gltf with its .bin beside it")
     imp.add_argument("--map", dest="mapping", metavar="MAP",
                      help="servo mapping YAML: joints: {<glTF joint>: {name, axis, range_deg (optional), "
@@ -32,13 +34,20 @@ def add_import_parser(sub) -> None:
     imp.add_argument("--tolerance-deg", type=float, default=TOLERANCE_DEG, metavar="DEG",
                      help="a sampled show stays within DEG of the clip's angle at every control tick "
                           f"(default {TOLERANCE_DEG:g})")
+    imp.add_argument("--up", choices=UP_AXES, default="y",
+                     help="the file's up axis. y (default, the glTF standard, as Blender exports): turn the "
+                          "model +90 deg about x, (x, y, z) -> (x, -z, y), so glTF's +Y up becomes the rig's +Z up "
+                          "and glTF's front (+Z) the rig's -Y. z: the file is +Z up already (exported Z-up, as some "
+                          "tools do): keep its coordinates. Only world positions and directions turn; a mapped "
+                          "axis (in the bone's frame) and the shows' angles are the same either way")
     imp.set_defaults(func=cmd_import)
 
 
 def cmd_import(args) -> int:
-    from .gltf_import import import_gltf
+    from .gltf_import import describe_up, import_gltf
 
-    result = import_gltf(args.model, args.mapping, args.out, name=args.name, tolerance_deg=args.tolerance_deg)
+    result = import_gltf(args.model, args.mapping, args.out, name=args.name, tolerance_deg=args.tolerance_deg,
+                         up=args.up)
     for line in result.warnings:
         print(f"import: warning: {line}", file=sys.stderr)
     if result.renormalized:
@@ -46,6 +55,7 @@ def cmd_import(args) -> int:
               "normalized", file=sys.stderr)
     print(f"import: wrote {result.rig_path} ({len(result.bone_names)} bones), {result.mesh_path} "
           f"({result.n_vertices} vertices), {result.weights_path}")
+    print(f"import: coordinates: {describe_up(result.up)}")
     for joint, (lo, hi) in result.proposed_ranges.items():
         print(f"import: {joint}: range_deg proposed {lo:g}..{hi:g} from the clips; narrow it to what the "
               "mechanism allows")

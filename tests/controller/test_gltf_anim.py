@@ -3,6 +3,8 @@
 The models are the two-bone skinned cylinder of test_gltf_import (nodes 0 root, 1 arm, 2 body = the
 mesh, 3 armature), animated here; the arm's joint turns about its local z (mapping axis binormal).
 References are computed independently: scipy rotations and a scalar Hermite loop written out below.
+The rig's world is glTF's turned by R_UP (+Y up -> +Z up), so FK is compared with ``R_UP @`` the
+hierarchy's world matrices; the angles are the same with the turn and without it (``--up z``).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from controller.gltf_import import import_gltf, read_model_clips  # noqa: E402
 from controller.show import load_show  # noqa: E402
 from kinematics import load_rig  # noqa: E402
 
-from .test_gltf_import import MAPPING, POSES, _import, _model, _one_line_error, _trs  # noqa: E402
+from .test_gltf_import import MAPPING, POSES, R_UP, _import, _model, _one_line_error, _trs  # noqa: E402
 
 ROOT, ARM, BODY = 0, 1, 2
 REST_ARM = Rotation.from_quat(POSES["exact"]["child_q"])  # scipy: (x, y, z, w), as glTF
@@ -62,9 +64,10 @@ BODY_CHANNELS = ((BODY, "translation", "LINEAR", [0.0, 1.5], [[5, 5, 5], [6, 5, 
 
 
 def _gltf_world(q_arm):
-    """World matrices (K, 2, 4, 4) of root and arm for arm rotations (K, 4) (x, y, z, w), from the TRS."""
+    """World matrices (K, 2, 4, 4) of root and arm for arm rotations (K, 4) (x, y, z, w), from the TRS,
+    in glTF's world, and turned into the rig's (R_UP @)."""
     p = POSES["exact"]
-    root = _trs(p["root_t"], p["root_q"])
+    root = R_UP @ _trs(p["root_t"], p["root_q"])
     arms = [root @ _trs(p["child_t"], q / np.linalg.norm(q)) for q in q_arm]
     return np.stack([np.broadcast_to(root, (len(arms), 4, 4)), np.array(arms)], axis=1)
 
@@ -169,6 +172,59 @@ def test_fk_equals_gltf_hierarchy_at_key_times(tmp_path, interp, kind, from_clip
         angle = (REST_ARM.inv() * Rotation.from_quat(ref)).as_rotvec()[:, 2]
         assert np.max(np.abs(np.degrees(show.sample(ticks)[:, 0] - angle))) <= 0.25 + 1e-6
         assert report.keys < 100 and report.error_deg <= 0.25
+
+
+#: both joints mapped: the root's angle is relative to the world, so it is where a turn of the world
+#: that the clip's world matrices did not share (or the rest frames did not) would show
+BOTH = MAPPING + """\
+  root:
+    name: base
+    axis: normal
+    range_deg: [-90, 90]
+    max_speed_dps: 180
+    max_accel_dps2: 900
+    servo: {id: 2, model: XM430-W350}
+"""
+
+
+def test_angles_are_the_same_with_and_without_the_turn(tmp_path):
+    """Importing with the turn (--up y) and without it (--up z, the import's former behaviour) gives the
+    same show angles, the same lost angles and the same joint-local rig; only the world differs, by R_UP:
+    ``R_UP^-1 @`` the turned rig's FK is the unturned rig's, and both follow the glTF hierarchy."""
+    root_q = Rotation.from_quat(POSES["exact"]["root_q"])
+    turned = (root_q * Rotation.from_euler("yx", [35, 10], degrees=True)).as_quat()  # mostly about its y
+    reach = (REST_ARM * Rotation.from_euler("xz", [20, 50], degrees=True)).as_quat()
+    clips = [_clip("CUBICSPLINE", [(ROOT, "rotation", "LINEAR", [0.0, 1.5], [root_q.as_quat(), turned])]),
+             {"name": "reach", "channels": [(ARM, "rotation", "LINEAR", [0.0, 1.0], [REST_ARM.as_quat(), reach])]}]
+    path, *_ = _model(tmp_path, animations=clips)
+    (tmp_path / "servos.yaml").write_text(BOTH)
+    runs = {}
+    for up in ("y", "z"):
+        (tmp_path / up).mkdir()
+        result = import_gltf(path, tmp_path / "servos.yaml", tmp_path / up, up=up)
+        rig = load_rig(result.rig_path)
+        runs[up] = result, rig, [load_show(s, rig=rig) for s in result.show_paths]
+    (ry, rig_y, shows_y), (rz, rig_z, shows_z) = runs["y"], runs["z"]
+    assert rig_y.joint_names == rig_z.joint_names == ("base", "elbow")
+    np.testing.assert_allclose([j.axis for j in rig_y.joints], [j.axis for j in rig_z.joints], atol=1e-15)
+    np.testing.assert_allclose(rig_y.bones[1].offset, rig_z.bones[1].offset, atol=1e-12)  # parent-relative
+    np.testing.assert_allclose(rig_y.bones[0].offset, R_UP @ rig_z.bones[0].offset, atol=1e-12)  # the root turns
+    assert [(r.clip, r.joint, r.keys, r.interp) for r in ry.joints] == [(r.clip, r.joint, r.keys, r.interp)
+                                                                       for r in rz.joints]
+    np.testing.assert_allclose([r.lost_deg for r in ry.joints], [r.lost_deg for r in rz.joints], atol=1e-9)
+    assert max(r.lost_deg for r in ry.joints) > 5  # off-axis: the swing is measured in the bone's frame
+    moving = []
+    for show_y, show_z in zip(shows_y, shows_z, strict=True):
+        ticks = np.arange(int(show_y.duration * 100) + 1) / 100
+        a_y, a_z = show_y.sample(ticks), show_z.sample(ticks)
+        np.testing.assert_allclose(np.degrees(a_y), np.degrees(a_z), atol=1e-9)
+        moving.append((np.degrees(np.abs(a_y)).max(axis=0) > 5).tolist())
+        np.testing.assert_allclose(np.linalg.inv(R_UP) @ rig_y.forward(a_y), rig_z.forward(a_z), atol=1e-9)
+    assert moving == [[True, True], [False, True]]  # base and elbow, then the elbow alone
+    base = rig_y.forward(shows_y[0].sample(TIMES))  # the root follows the turned hierarchy: about 35 deg about y
+    q = Slerp([0.0, 1.5], Rotation.from_quat([root_q.as_quat(), turned]))(TIMES)
+    swing = Rotation.from_matrix((R_UP[:3, :3] @ q.as_matrix()).transpose(0, 2, 1) @ base[:, 0, :3, :3]).magnitude()
+    assert np.degrees(swing).max() < 10.5  # only the 10 deg about x, which the base's hinge cannot do, is lost
 
 
 def test_off_axis_reports_the_lost_angle(tmp_path, capsys):

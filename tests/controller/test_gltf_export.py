@@ -1,6 +1,7 @@
 """`puppetrig preview SHOW --out clip.glb`: a show as a skinned, animated glTF, and the round trip
 import -> export -> import (issue #8). The exported files are read back with pygltflib and checked
-against the rig with the test's own TRS, slerp (scipy) and glTF-skinning code."""
+against the rig with the test's own TRS, slerp (scipy) and glTF-skinning code. The file is +Y up: its
+scene root turns the rig's +Z up world by R_UP^-1, so ``R_UP @`` its world matrices is the rig's FK."""
 
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ from skin_preview.shell import shell_for  # noqa: E402
 
 from ..kinematics.rigs import CONFIGS  # noqa: E402
 from .test_gltf_anim import _clip  # noqa: E402
-from .test_gltf_import import MAPPING, _model  # noqa: E402
+from .test_gltf_import import MAPPING, R_UP, _gltf_skin, _model, _world  # noqa: E402
 
 WAVE = CONFIGS / "shows" / "wave.yaml"
 
@@ -86,7 +87,11 @@ def test_glb_hierarchy_skin_and_animation_follow_the_show(tmp_path, capsys):
     times = np.arange(int(show.duration * rig.control_rate_hz) + 1) / rig.control_rate_hz
     world = _node_worlds(doc, accessor, times[::7])
     # float32 key times and quaternions: ~1e-7
-    np.testing.assert_allclose(world[:, :rig.n_bones], rig.forward(show.sample(times[::7])), atol=2e-6)
+    np.testing.assert_allclose(R_UP @ world[:, :rig.n_bones], rig.forward(show.sample(times[::7])), atol=2e-6)
+    top, = doc.scenes[0].nodes  # one scene root above the root bone and the mesh, as Blender writes an armature
+    assert top == rig.n_bones + 1 and doc.nodes[top].name == rig.name
+    assert doc.nodes[top].children == [0, rig.n_bones] and doc.nodes[rig.n_bones].mesh == 0
+    np.testing.assert_allclose(Rotation.from_quat(doc.nodes[top].rotation).as_matrix(), R_UP[:3, :3].T, atol=1e-15)
 
     skin_ = doc.skins[0]
     ibm = accessor(skin_.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
@@ -102,7 +107,52 @@ def test_glb_hierarchy_skin_and_animation_follow_the_show(tmp_path, capsys):
     expected = np.einsum("vk,vkij,vj->vi", weights, mats, np.c_[pos, np.ones(len(pos))])[:, :3]
     posed = rig.forward(show.sample(t))[0]
     lbs = skin(shell.vertices, shell.bone_indices, shell.bone_weights, rig.rest(), posed, "lbs")
-    np.testing.assert_allclose(expected, lbs, atol=2e-6)
+    np.testing.assert_allclose(expected @ R_UP[:3, :3].T, lbs, atol=2e-6)
+
+
+def test_export_is_in_gltf_coordinates(tmp_path):
+    """The upright model (its chain along glTF +Y), imported (so standing up along +Z in the rig) and
+    exported: the file's world matrices, computed here from its node hierarchy, are the original
+    model's glTF-frame ones, at rest and along the show, and glTF's skinning draws the shell where the
+    original model had it. So the file stands up in Blender, which turns glTF's +Y up to its +Z."""
+    theta = np.array([0.0, 0.7, -0.3, 0.2])
+    times = np.array([0.0, 0.5, 1.0, 1.5])
+    arm = Rotation.from_rotvec(np.outer(theta, [0, 0, 1.0])).as_quat()  # upright: the arm's rest is identity
+    path, pos, joints, weights, ibm = _model(tmp_path, pose="upright",
+                                             animations=[{"name": "nod", "channels": [(1, "rotation", "LINEAR",
+                                                                                       times, arm)]}])
+    (tmp_path / "servos.yaml").write_text(MAPPING)
+    result = import_gltf(path, tmp_path / "servos.yaml", tmp_path)
+    assert load_rig(result.rig_path).rest()[1, :3, 3] == pytest.approx([0.25, -0.125, 1.5])  # standing up
+    out = tmp_path / "nod.glb"
+    assert preview(result.show_paths[0], "--out", out) == 0
+    doc, accessor = _read(out)
+    world = _node_worlds(doc, accessor, times)
+    original = np.array([_world(th, "upright") for th in np.float32(theta)])  # the file held float32 keys
+    np.testing.assert_allclose(world[:, :2], original, atol=1e-6)
+    np.testing.assert_allclose(world[0, 1, :3, 3] - world[0, 0, :3, 3], [0, 1, 0], atol=1e-12)  # along glTF +Y
+
+    attrs = doc.meshes[0].primitives[0].attributes
+    ibm2 = accessor(doc.skins[0].inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
+    drawn = _gltf_skin(accessor(attrs.POSITION), accessor(attrs.JOINTS_0).astype(int), accessor(attrs.WEIGHTS_0),
+                       ibm2, world[0])
+    before = _gltf_skin(pos, joints, weights, ibm, _world(0.0, "upright"))
+    d = np.linalg.norm(drawn[:, None] - before[None], axis=2)
+    assert d.min(axis=1).max() < 1e-6 and d.min(axis=0).max() < 1e-6
+
+
+def test_up_z_writes_no_turn(tmp_path):
+    from controller.gltf_export import export_gltf
+
+    show = load_show(WAVE)
+    export_gltf(show, shell_for(show.rig), tmp_path / "wave.glb", up="z")
+    doc, accessor = _read(tmp_path / "wave.glb")
+    assert doc.nodes[doc.scenes[0].nodes[0]].rotation == [0.0, 0.0, 0.0, 1.0]
+    t = np.array([0.0, 2.3])
+    np.testing.assert_allclose(_node_worlds(doc, accessor, t)[:, :show.rig.n_bones], show.rig.forward(show.sample(t)),
+                               atol=2e-6)
+    with pytest.raises(ConfigError):
+        export_gltf(show, shell_for(show.rig), tmp_path / "x.glb", up="x")
 
 
 def test_gltf_writes_bin_beside_and_thins_within_tolerance(tmp_path, capsys):

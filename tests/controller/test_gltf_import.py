@@ -1,4 +1,8 @@
-"""`puppetrig import`: glTF models built here with pygltflib -> rig, shell and weights."""
+"""`puppetrig import`: glTF models built here with pygltflib -> rig, shell and weights.
+
+glTF is +Y up, rigs are +Z up: the import turns the file's world by R_UP (written out here by hand),
+so the rig's FK is compared with ``R_UP @`` the glTF hierarchy's world matrices, and ``--up z`` with
+the hierarchy's own."""
 
 from __future__ import annotations
 
@@ -16,6 +20,17 @@ from kinematics.rig import rotation_about  # noqa: E402
 from skin_preview import skin  # noqa: E402
 from skin_preview.shell import shell_for  # noqa: E402
 
+#: glTF's world -> the rig's, by hand: x stays, glTF's y (up) is the rig's z, glTF's z (the front, toward
+#: the viewer) is the rig's -y; a +90 deg turn about x.
+R_UP = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+
+
+def _turned(points):
+    """Points (N, 3) in glTF's world -> the rig's: (x, y, z) -> (x, -z, y)."""
+    points = np.asarray(points, dtype=float)
+    return np.stack([points[:, 0], -points[:, 2], points[:, 1]], axis=1)
+
+
 def _q(axis, angle):
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     s = math.sin(angle / 2)
@@ -30,6 +45,9 @@ POSES = {
                     child_t=[1.0, 0.05, -0.02], child_q=_q([0, 0.3, 1], 0.5)),
     "exact": dict(root_t=[0.125, 0.25, 0.375], root_q=[0.5, 0.5, 0.5, 0.5],
                   child_t=[1.0, 0.0625, -0.03125], child_q=[0.5, -0.5, 0.5, 0.5]),
+    # standing up in glTF: the root's local x (the chain, and the tube along it) turned onto glTF's +Y
+    "upright": dict(root_t=[0.25, 0.5, 0.125], root_q=_q([0, 0, 1], math.pi / 2),
+                    child_t=[1.0, 0.0, 0.0], child_q=[0.0, 0.0, 0.0, 1.0]),
 }
 #: a rigid transform the mesh is authored in (its inverse sits in the inverse bind matrices)
 G = np.array([[0.0, -1.0, 0.0, 0.03125], [1.0, 0.0, 0.0, -0.0625], [0.0, 0.0, 1.0, 0.125], [0, 0, 0, 1.0]])
@@ -167,12 +185,12 @@ def _model(tmp_path, fmt="glb", skins=1, ushort=False, stride=False, name="puppe
     return path, pos32.astype(np.float64), joints, weights, ibm_f.transpose(0, 2, 1).astype(np.float64)
 
 
-def _import(tmp_path, mapping=MAPPING, **kw):
+def _import(tmp_path, mapping=MAPPING, up="y", out="out", **kw):
     path, *rest = _model(tmp_path, **kw)
     (tmp_path / "servos.yaml").write_text(mapping)
-    out = tmp_path / "out"
+    out = tmp_path / out
     out.mkdir(exist_ok=True)
-    result = import_gltf(path, tmp_path / "servos.yaml", out)
+    result = import_gltf(path, tmp_path / "servos.yaml", out, up=up)
     return result, rest
 
 
@@ -188,16 +206,16 @@ def test_import_matches_gltf_fk_and_skinning(tmp_path, variant):
     result, (pos, joints, weights, ibm) = _import(tmp_path, **variant)
     rig = load_rig(result.rig_path)
     assert rig.bone_names == ("root", "arm") and rig.joint_names == ("elbow",)
-    np.testing.assert_allclose(rig.rest(), _world(), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rig.rest(), R_UP @ _world(), rtol=0, atol=1e-9)
     shell = shell_for(rig)  # weights: from-file
     theta = 0.7
     posed = skin(shell.vertices, shell.bone_indices, shell.bone_weights, rig.rest(), rig.forward([theta]), "lbs")
-    rest_expected = _gltf_skin(pos, joints, weights, ibm, _world())
+    rest_expected = _turned(_gltf_skin(pos, joints, weights, ibm, _world()))
     # match the shell's vertices (trimesh may reorder) to the model's by their rest position
     d = np.linalg.norm(shell.vertices[:, None] - rest_expected[None], axis=2)
     order = d.argmin(axis=1)
     assert d.min(axis=1).max() < 1e-9 and len(set(order)) == len(pos)
-    expected = _gltf_skin(pos, joints, weights, ibm, _world(theta))[order]
+    expected = _turned(_gltf_skin(pos, joints, weights, ibm, _world(theta)))[order]
     np.testing.assert_allclose(posed, expected, rtol=0, atol=1e-9)
     assert result.renormalized == 0
 
@@ -205,9 +223,86 @@ def test_import_matches_gltf_fk_and_skinning(tmp_path, variant):
 def test_general_rotations_fk(tmp_path):
     result, _ = _import(tmp_path, pose="general")
     rig = load_rig(result.rig_path)
-    np.testing.assert_allclose(rig.rest(), _world(0.0, "general"), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rig.rest(), R_UP @ _world(0.0, "general"), rtol=0, atol=1e-9)
     for theta in (-0.9, 0.3):
-        np.testing.assert_allclose(rig.forward([theta]), _world(theta, "general"), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(rig.forward([theta]), R_UP @ _world(theta, "general"), rtol=0, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- glTF +Y up -> the rig's +Z up
+
+
+def test_the_turn_is_plus_90_deg_about_x():
+    from scipy.spatial.transform import Rotation
+
+    from controller.gltf_import import Y_UP_TO_Z_UP
+
+    np.testing.assert_array_equal(Y_UP_TO_Z_UP, R_UP)
+    np.testing.assert_allclose(R_UP[:3, :3], Rotation.from_rotvec([math.pi / 2, 0, 0]).as_matrix(), atol=1e-15)
+    np.testing.assert_array_equal(R_UP[:3, :3] @ [0, 1, 0], [0, 0, 1])  # glTF up is our up
+    np.testing.assert_array_equal(R_UP[:3, :3] @ [0, 0, 1], [0, -1, 0])  # glTF's front (toward the viewer) is -y
+
+
+def test_a_chain_up_in_gltf_stands_up_in_the_rig(tmp_path):
+    """The upright model: root at glTF (0.25, 0.5, 0.125), its x (the chain) along glTF +Y, the arm 1 m
+    along it. Worked by hand: glTF (x, y, z) is the rig's (x, -z, y), so the root is at (0.25, -0.125, 0.5)
+    and the arm 1 m above it. The root's frame in glTF, Rot(z, 90 deg), has the columns x = (0, 1, 0),
+    y = (-1, 0, 0), z = (0, 0, 1); turned: tangent (0, 0, 1), normal (-1, 0, 0), binormal (0, -1, 0).
+    The elbow (binormal) then swings the arm in the rig's x-z plane, its tangent cos θ·up + sin θ·normal."""
+    result, _ = _import(tmp_path, pose="upright")
+    rig = load_rig(result.rig_path)
+    rest = rig.rest()
+    np.testing.assert_allclose(rest[:, :3, 3], [[0.25, -0.125, 0.5], [0.25, -0.125, 1.5]], atol=1e-12)
+    np.testing.assert_allclose(rest[0, :3, :3], [[0, -1, 0], [0, 0, -1], [1, 0, 0]], atol=1e-12)
+    np.testing.assert_allclose(rest[1, :3, :3], rest[0, :3, :3], atol=1e-12)
+    assert rig.bones[0].length == pytest.approx(1.0)
+    np.testing.assert_allclose(rig.joints[0].axis, [0, 0, 1])  # binormal, in the bone's frame, as mapped
+    for theta, tangent in ((math.pi / 2, [-1, 0, 0]), (-math.pi / 2, [1, 0, 0]), (math.pi / 6, [-0.5, 0, 0.75 ** 0.5])):
+        np.testing.assert_allclose(rig.forward([theta])[1, :3, 0], tangent, atol=1e-12)
+    text = result.rig_path.read_text()
+    assert "turned from glTF's +Y up to +Z up" in text.splitlines()[0]
+
+    # the shell turns with the bones. Tube vertex (x, r cos a, r sin a) in the root's frame, r = 0.15:
+    # x = 0, a = 0: root + Rot(z, 90)(0, 0.15, 0) = glTF (0.1, 0.5, 0.125) = rig (0.1, -0.125, 0.5);
+    # x = 2, a = 180: root + Rot(z, 90)(2, -0.15, 0) = glTF (0.4, 2.5, 0.125) = rig (0.4, -0.125, 2.5).
+    vertices = shell_for(rig).vertices
+    for by_hand in ([0.1, -0.125, 0.5], [0.4, -0.125, 2.5]):
+        assert np.linalg.norm(vertices - by_hand, axis=1).min() < 1e-6  # float32 positions in the file
+    assert vertices[:, 2].min() == pytest.approx(0.5, abs=1e-6) and vertices[:, 2].max() == pytest.approx(2.5, abs=1e-6)
+
+
+def test_gravity_acts_along_an_upright_chain(tmp_path):
+    """In the MuJoCo model the root bone's capsule stands up and its tip (the arm) is 1 m above its
+    origin: gravity pulls along the bone, not across it as when the Y-up file was read unturned."""
+    mujoco = pytest.importorskip("mujoco")
+    from sim.model import build_model
+
+    for up, out, tip in (("y", "y", [0.0, 0.0, 1.0]), ("z", "z", [0.0, 1.0, 0.0])):
+        result, _ = _import(tmp_path, pose="upright", up=up, out=out)
+        model = build_model(load_rig(result.rig_path))
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        root, arm = (mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("root", "arm"))
+        np.testing.assert_allclose(data.xpos[arm] - data.xpos[root], tip, atol=1e-9)
+        tangent = data.xmat[root].reshape(3, 3)[:, 0]
+        gravity = model.opt.gravity / np.linalg.norm(model.opt.gravity)
+        assert float(tangent @ gravity) == pytest.approx(-1.0 if up == "y" else 0.0, abs=1e-9)
+
+
+def test_up_z_keeps_the_coordinates(tmp_path):
+    result, (pos, joints, weights, ibm) = _import(tmp_path, pose="general", up="z")
+    assert result.up == "z"
+    rig = load_rig(result.rig_path)
+    np.testing.assert_allclose(rig.rest(), _world(0.0, "general"), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rig.forward([0.4]), _world(0.4, "general"), rtol=0, atol=1e-9)
+    rest_expected = _gltf_skin(pos, joints, weights, ibm, _world(0.0, "general"))
+    d = np.linalg.norm(shell_for(rig).vertices[:, None] - rest_expected[None], axis=2)
+    assert d.min(axis=1).max() < 1e-6
+    assert "--up z" in result.rig_path.read_text().splitlines()[0]
+
+
+def test_up_must_be_y_or_z(tmp_path):
+    path, *_ = _model(tmp_path)
+    _one_line_error(lambda: import_gltf(path, None, tmp_path, up="x"), "--up", "'x'")
 
 
 def test_check_accepts_the_imported_rig(tmp_path, capsys):
@@ -254,11 +349,20 @@ def test_cli_import(tmp_path, capsys):
     path, *_ = _model(tmp_path)
     (tmp_path / "servos.yaml").write_text(MAPPING)
     parser = argparse.ArgumentParser()
-    add_import_parser(parser.add_subparsers())
+    sub = parser.add_subparsers()
+    add_import_parser(sub)
     args = parser.parse_args(["import", str(path), "--map", str(tmp_path / "servos.yaml"), "--out", str(tmp_path)])
     assert args.func(args) == 0
     assert (tmp_path / "puppet.yaml").is_file() and (tmp_path / "puppet.weights.npz").is_file()
-    assert "wrote" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "wrote" in out
+    assert "import: coordinates: glTF +Y up turned to the rig's +Z up, +90 deg about x: (x, y, z) -> (x, -z, y)" in out
+    args = parser.parse_args(["import", str(path), "--out", str(tmp_path), "--up", "z"])
+    assert args.func(args) == 0
+    assert "import: coordinates: the file taken as +Z up (--up z): coordinates unchanged" in capsys.readouterr().out
+    assert "--up {y,z}" in sub.choices["import"].format_help()
+    with pytest.raises(SystemExit):
+        parser.parse_args(["import", str(path), "--out", str(tmp_path), "--up", "x"])
 
 
 @pytest.mark.parametrize("edit, needles", [
