@@ -11,7 +11,8 @@ Data form
 - :func:`sample_channel`: values ``(T, W)`` at sample times ``t (T,)``.
 - :func:`local_matrices` ``(T, n, 4, 4)`` of some nodes over time, :func:`world_over_time` down
   their hierarchy, with an optional ``(4, 4)`` at its roots (the import's +Y up -> +Z up turn).
-- :func:`joint_rotations`: per rig bone its rotation relative to its rest ``(T, M, 4)``; and
+- :func:`joint_rotations`: per rig bone its rotation relative to its rest ``(T, M, 4)``, in its glTF
+  joint's local frame; and
   :func:`joint_curves`: its angle ``(T, M)`` radians about its axis and the angle the projection
   lost ``(T, M)`` radians. Quaternions here are ours, **(w, x, y, z)** (:mod:`kinematics.quat`).
 - :func:`thin`: indices ``(K,)`` of the samples of a curve ``(T,)`` kept as linear keys.
@@ -28,10 +29,18 @@ Conventions
   (``b_k`` the out-tangent of key k, ``a_{k+1}`` the in-tangent of key k+1), and a rotation's
   result is normalized. Outside the keys the output is clamped to the first / last key's value.
 - A joint's local rotation relative to its rest is ``Q = R_rest^T · P^T · F`` (``F``, ``P`` the
-  rotation parts of the joint's and its parent bone's world matrices, ``R_rest`` the bone's rest
-  rotation in its parent's frame), so the rig's ``Rot(axis, θ)`` is ``Q`` when ``Q`` turns about
-  the axis alone. Otherwise ``Q = swing · twist`` (swing-twist decomposition): the twist about the
-  axis is the joint's angle, and the swing's angle is what the hinge cannot do (the lost angle).
+  rotation parts of the joint's and its parent bone's glTF world matrices, ``R_rest`` the joint's rest
+  rotation in its parent joint's frame, axis in the joint's own local frame: all in the glTF
+  joints' frames, as the file animates them), so the rig's ``Rot(axis, θ)`` is ``Q`` when ``Q``
+  turns about the axis alone. Otherwise ``Q = swing · twist`` (swing-twist decomposition): the twist
+  about the axis is the joint's angle, and the swing's angle is what the hinge cannot do (the lost
+  angle).
+- The rig's bone frames are the joints' frames relabelled, ``F · A`` with ``A`` a signed permutation
+  per bone (:func:`controller.gltf_import.tangent_axes`: the tangent along the bone). The relabelling
+  cancels: the rig's ``Q`` is ``A^T Q A`` and its axis ``A^T a``, and the twist of ``A^T Q A`` about
+  ``A^T a`` is the twist of ``Q`` about ``a`` (the same rotation about the same physical axis). So the
+  targets here stay in the joints' own frames, and :func:`main_axis` names an axis in them, as the
+  mapping file's ``axis: x | y | z`` does.
 - A turn ``R`` of the whole world cancels in ``Q``: ``F -> R F`` and ``P -> R P``, or for a root
   bone (``P`` the identity) ``R_rest -> R R_rest``. So the angles do not depend on which way the
   world's up is, as long as the rest frames and the animated world matrices turn together.
@@ -233,9 +242,11 @@ def clip_grid(clip: Clip, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
 class JointTarget:
     """Where a rig bone's angle comes from: its glTF node and its parent bone's node.
 
-    rest : (3, 3) float64, the bone's rest rotation in its parent bone's frame (R_rest).
-    axis : (3,) float64 unit hinge axis in the bone's rest frame; None for a fixed bone (its whole
-        rotation is then lost).
+    rest : (3, 3) float64, the joint's rest rotation in its parent joint's frame (R_rest), both the
+        glTF nodes' own frames (the world's for a root); the parent's frame is the one ``world``
+        gives ``parent_node`` in :func:`joint_rotations`.
+    axis : (3,) float64 unit hinge axis in the glTF joint's local frame (the rig's axis turned back by
+        the bone's relabelling); None for a fixed bone (its whole rotation is then lost).
     """
 
     name: str
@@ -300,7 +311,8 @@ def joint_curves(q: np.ndarray, targets) -> tuple[np.ndarray, np.ndarray]:
 
 def main_axis(q: np.ndarray) -> np.ndarray:
     """The axis (3,) a rotation sequence (T, 4) (w, x, y, z) turns about most: the principal direction
-    of its rotation vectors (their largest singular vector), signed to turn mostly positive."""
+    of its rotation vectors (their largest singular vector), signed to turn mostly positive; in the
+    frame the rotations are in (for :func:`joint_rotations`, the glTF joint's local frame)."""
     w, v = np.abs(q[:, 0]), q[:, 1:] * np.where(q[:, :1] < 0, -1.0, 1.0)
     norm = np.linalg.norm(v, axis=1)
     vectors = v * (2.0 * np.arctan2(norm, w) / np.where(norm > 0, norm, 1.0))[:, None]

@@ -8,7 +8,8 @@
   ``B + 1`` is ``rig.rest()`` at rest. Node ``B``: the shell mesh, skinned (glTF skinning ignores
   its transform). Node ``B + 1``, the only scene root, named as the rig: the turn from the rig's
   world to glTF's (see Coordinates), its children the root bone and the mesh node, as Blender
-  exports an armature.
+  exports an armature. A joint's local frame is its bone's frame: local x = tangent (along the bone,
+  toward its child), y = normal, z = binormal.
 - one skin: joints = every bone (joint i = node i), inverse bind matrices ``rig.rest()^-1``,
   skeleton = the root bone. The mesh's vertices are the rig's, so ``jointWorld · IBM`` is the turn
   at rest and a viewer draws the shell turned as the bones are.
@@ -33,6 +34,17 @@ and shows the puppet upright (the scene root becomes the armature object, with a
 about x that its bones' rest frames undo), and import -> export -> import gives the same rig and
 angles.
 ``up="z"`` writes no turn (the rig's world as glTF's; ``puppetrig import --up z`` reads it back).
+
+Bone frames
+-----------
+The joints' frames are the rig's bone frames, not those of the file a rig was imported from: a bone
+imported from Blender (along its local +y) is written along its local +x. Re-imported, each bone's
+child lies on its +x, the import's tangent choice (:func:`controller.gltf_import.choose_tangents`) picks
++x (leaves follow their parent), the relabelling is the identity and the rig and angles come back the
+same. A mapping for the exported file names axes in these frames: ``tangent``, ``normal``,
+``binormal`` mean what they meant for the original import (here the joints' ``x``, ``y``, ``z``), but
+``x``, ``y``, ``z`` of the original file are in general other axes now (the imported rig file's header
+says which original local axis each bone's tangent, normal and binormal are).
 glTF viewers skin with linear blending (the specification's), not puppetrig's dual quaternions.
 """
 

@@ -16,10 +16,10 @@ and the preview are +Z up. So the import turns the file's world once, at the sce
 glTF +Z -> -Y; on a file from Blender, Blender's own coordinates). Every node's world matrix is
 ``R · W`` (``W`` the glTF hierarchy's): the bones' rest frames, the root's origin and axes, the
 placed shell and the clips' world matrices all turn with it. What is relative to a joint does not:
-its local axes (tangent, normal, binormal are the glTF joint's x, y, z), so a mapped ``axis`` means
-what it meant in the file, the rest rotations and attach points between bones, and the angles of
-the shows, which are the same with and without the turn. ``up="z"`` (``--up z``) is for a file that
-is +Z up already (some tools export so; Blender with "+Y Up" unticked): its coordinates are kept.
+its local axes (a mapped ``axis`` means what it meant in the file), the rest rotations and attach
+points between bones, and the angles of the shows, which are the same with and without the turn.
+``up="z"`` (``--up z``) is for a file that is +Z up already (some tools export so; Blender with
+"+Y Up" unticked): its coordinates are kept.
 
 Conventions
 -----------
@@ -29,15 +29,43 @@ Conventions
   at the world origin.
 - World rest matrices: R times the node hierarchy's TRS or ``matrix`` products (the whole ancestor
   chain, joints or not). The skinned mesh node's own transform is ignored (glTF 2.0 spec, "Skins").
-- Bone frame = the joint's world rest frame (glTF's local x, y, z become tangent, normal, binormal),
-  its 3x3 orthonormalized by polar decomposition (SVD). A scaled joint therefore loses its scale
-  in the rig (the rig has no scale) and `ImportResult.warnings` says so; with no scale the rig's
-  ``Rig.rest()`` equals the glTF joints' world matrices turned by R, ``R · W`` (checked to 1e-9
-  before anything is written).
-  glTF joint frames do not point their x axis at the child, so the bone's drawn segment
-  ``(0,0,0)->(length,0,0)`` need not reach the child; FK is exact regardless because every child
-  has an explicit ``attach``.
-- Bone length = distance from the joint's origin to its first child joint's origin; 0 for leaves.
+- Bone frame = the joint's world rest frame, its 3x3 orthonormalized by polar decomposition (SVD), with
+  its axes relabelled so that the rig's tangent (the frame's x column) runs along the bone, from the
+  joint to its child, as rigs, ``Rig.tips``, the simulation's capsules and skin weights take it.
+  glTF joints have no such axis: Blender's point along their local +y (its exporter writes each bone's
+  own local frame, so a connected child sits at ``(0, length, 0)``), other tools' along any. Per bone
+  (:func:`choose_tangents`) the tangent is the signed local axis (+-x, +-y, +-z) best aligned with:
+
+  * one child joint: the direction to it;
+  * several: the mean of the unit directions to those that lie on one of the joint's local axes
+    (within ``ON_AXIS_DEG``: Blender's connected child, at the bone's tail), or to all of them when
+    none does (so a hips bone with the spine on its +y and the thighs off to the sides points up the
+    spine; directions that cancel leave the first child's). The bone's length reaches the child
+    best aligned with the tangent (the first in skin order on a tie);
+  * none (a leaf, or children all at the joint's origin): its parent's choice, the same local axis,
+    since a leaf usually continues its chain (a Blender hand or head); a root, or a bone under the
+    synthetic root, keeps its x (the frame as the file has it, so export -> import changes nothing).
+
+  Then normal = the next local axis in cyclic order (x -> y -> z -> x) and binormal = tangent x normal,
+  so the bone frame is the glTF frame times a signed permutation ``A`` (:func:`tangent_axes`, det +1,
+  entries 0 and +-1): a rigid relabelling, exact in floating point. Bone origins, the rest pose of
+  the shell, its weights and every angle are the same as with the glTF axes; only the bone's drawn
+  segment ``(0,0,0)->(length,0,0)`` turns, onto its child. The rig file's header comments list the
+  choice per bone. A bone with one child that lies more than ``OFF_AXIS_WARN_DEG`` off its tangent is
+  warned about (its segment, and so its capsule, misses the child; FK stays exact, every child has an
+  explicit ``attach``); a branching bone is not (it has no one child to reach: a head with jaw and
+  brows). The synthetic root's frame is the world's, relabelled the same way.
+- A joint scaled in the file loses its scale in the rig (the rig has no scale) and
+  `ImportResult.warnings` says so; with no scale the rig's ``Rig.rest()`` equals the glTF joints'
+  world matrices turned by R and relabelled, ``R · W · A`` (checked to 1e-9 before anything is written).
+- Bone length = distance from the joint's origin to the child its tangent points at (above); 0 for
+  leaves. With Blender's connected bones the tip, origin + tangent · length, is that child's origin.
+- The mapping's ``axis:`` (:data:`MAPPING_AXES`): ``x``, ``y``, ``z``, ``-x``, ``-y``, ``-z`` name the glTF
+  joint's own local axes (what Blender shows as the bone's local X, Y, Z: Blender's +y runs along the
+  bone), ``[x, y, z]`` is a vector in that local frame; ``tangent``, ``normal``, ``binormal`` name the
+  imported bone's frame (tangent = along the bone, a twist; normal and binormal as above). The rig file
+  gets the same physical axis in the bone frame, ``A^T`` times it (exact): a name where it is one of
+  the bone frame's axes, else the vector. A negative axis turns the angles' sign.
 - ``rest_deg``: the child's rotation relative to its parent, as three intrinsic rotations about
   the local axes, in whichever of the six axis orders keeps the middle angle farthest from 90 deg
   (away from gimbal lock).
@@ -57,8 +85,12 @@ Animation (the maths is in :mod:`controller.gltf_anim`)
   specification says, and the node hierarchy is walked at every sample (R at its roots).
 - A mapped joint's angle is the twist, about its mapped axis, of its rotation relative to its parent
   bone and its rest; the swing (what a hinge cannot do) is reported as the angle lost, its largest
-  value per clip and joint. Unmapped bones that rotate, and translation or scale of the joints and
-  their ancestors (a rig's bones have fixed lengths and a fixed root), are reported as warnings.
+  value per clip and joint, and where it is large the axis the clip turns the joint about most, in
+  the mapping's words (``x``, ``y``, ``z``, or a vector in the glTF joint's local frame). The angles are
+  computed in the glTF joints' own frames (the relabelling ``A`` cancels: the twist of ``A^T Q A``
+  about ``A^T a`` is the twist of ``Q`` about ``a``). Unmapped bones that rotate, and translation or
+  scale of the joints and their ancestors (a rig's bones have fixed lengths and a fixed root), are
+  reported as warnings.
 - Show keys: the clip's own keys (``step`` or ``linear``) where they reproduce the angle within
   ``EXACT_TOLERANCE_DEG`` at every sample (a STEP channel, or a LINEAR one about the mapped axis
   alone: slerp about one axis is linear in angle), less those that change nothing; otherwise
@@ -109,6 +141,24 @@ _NORMALIZE = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 _AXES = ("tangent", "normal", "binormal")
 
+#: The mapping's ``axis:`` names for the glTF joint's own local axes (Blender's bone-local X, Y, Z),
+#: as unit vectors in that frame. ``tangent``, ``normal`` and ``binormal`` (kinematics.rig.AXIS_NAMES)
+#: name the imported bone's frame, and ``[x, y, z]`` is a vector in the glTF joint's local frame.
+GLTF_AXES: dict[str, tuple[float, float, float]] = {
+    "x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
+    "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0),
+}
+#: Every name a mapping's ``axis:`` takes (besides a vector), for messages and the CLI help.
+MAPPING_AXES = (*GLTF_AXES, *_AXES)
+#: A child joint within this of its parent's origin gives the parent no direction, metres.
+DIRECTION_EPS = 1e-9
+#: A child whose direction is within this of one of its parent joint's local axes lies "on" it
+#: (Blender's connected child, at the bone's tail; float32 positions put it ~1e-5 deg off), degrees.
+ON_AXIS_DEG = 1.0
+#: A bone with one child whose tangent is farther than this from the direction to it gets a warning:
+#: its segment (capsule, skeleton preview) misses the child by length · sin(angle), degrees.
+OFF_AXIS_WARN_DEG = 10.0
+
 
 # --------------------------------------------------------------------------- the mapping file
 
@@ -117,7 +167,9 @@ class _Spec(BaseModel):
 
 
 class MapJointSpec(JointSpec):
-    """A mapped joint: the rig's joint fields; without ``range_deg`` the import proposes one from the clips."""
+    """A mapped joint: the rig's joint fields; without ``range_deg`` the import proposes one from the clips.
+    ``axis`` is in the glTF joint's terms (``x`` .. ``-z``, or ``[x, y, z]`` in its local frame) or the
+    imported bone frame's (``tangent``, ``normal``, ``binormal``): :data:`MAPPING_AXES`, :func:`mapped_axis`."""
 
     range_deg: tuple[float, float] | None = None
 
@@ -283,6 +335,16 @@ def describe_up(up: str) -> str:
     return "the file taken as +Z up (--up z): coordinates unchanged"
 
 
+def describe_tangents(tangents: dict[str, str]) -> str:
+    """``"the glTF joint's local +y for 5 bones, -z for 1"`` (the CLI's summary): which local axis the
+    bones' tangents are, most bones first, from ``ImportResult.tangents``."""
+    from collections import Counter
+
+    counts = Counter(tangents.values()).most_common()
+    return "the glTF joint's local " + ", ".join(
+        f"{axis} for {n}" + (f" bone{'s' if n != 1 else ''}" if i == 0 else "") for i, (axis, n) in enumerate(counts))
+
+
 def world_matrices(gltf, local=None, root=None) -> np.ndarray:
     """World (N, 4, 4) of every node from the hierarchy; `local` (N, 4, 4) overrides the nodes' own;
     `root` (4, 4) is applied at the scene roots (the parentless nodes), so every world is ``root · W``."""
@@ -433,6 +495,124 @@ def _orthonormal(m3: np.ndarray) -> tuple[np.ndarray, float]:
     return r, float(np.max(np.abs(sv - 1.0)))
 
 
+# --------------------------------------------------------------------------- bone frames along the bones
+
+def tangent_axes(axis: int, sign: float) -> np.ndarray:
+    """A bone frame in its glTF joint's local frame, (3, 3) float64, columns (tangent, normal, binormal),
+    for the tangent ``sign · e_axis`` (axis 0, 1, 2: x, y, z; sign ±1): normal ``e_(axis+1)`` (cyclic:
+    x -> y -> z -> x), binormal = tangent x normal = ``sign · e_(axis+2)``. A signed permutation, det +1."""
+    out = np.zeros((3, 3))
+    out[axis, 0] = sign
+    out[(axis + 1) % 3, 1] = 1.0
+    out[(axis + 2) % 3, 2] = sign
+    return out
+
+
+def _signed(axis: int, sign: float) -> str:
+    return ("+" if sign > 0 else "-") + "xyz"[axis]
+
+
+@dataclass(frozen=True)
+class BoneTangent:
+    """Which local axis of a bone's glTF joint (of the world, for the synthetic root) the rig's tangent is."""
+
+    axis: int  # 0, 1, 2: the joint's local x, y, z
+    sign: float  # +1.0 or -1.0
+    tip: int | None  # the child bone the tangent points at, whose origin the length reaches; None: length 0
+    off_deg: float  # angle between the tangent and the direction to `tip` (0 without one)
+    why: str  # how it was chosen, for the rig file's header
+    children: int = 0  # children away from the joint's origin, that gave it a direction
+
+    @property
+    def axes(self) -> np.ndarray:
+        """The bone frame in the joint's local frame, (3, 3): :func:`tangent_axes`."""
+        return tangent_axes(self.axis, self.sign)
+
+    @property
+    def label(self) -> str:
+        """``"+y"``: the joint's local axis the tangent is."""
+        return _signed(self.axis, self.sign)
+
+    def describe(self) -> str:
+        """``"tangent +y, normal +z, binormal +x"``: the bone frame's axes as the joint's local ones."""
+        return (f"tangent {self.label}, normal {_signed((self.axis + 1) % 3, 1.0)}, "
+                f"binormal {_signed((self.axis + 2) % 3, self.sign)}")
+
+
+def choose_tangents(frames: np.ndarray, parents: list[int], order: list[int], names: list[str],
+                    synthetic: int | None = None) -> dict[int, BoneTangent]:
+    """The tangent of every bone, by bone index (module docstring, "Bone frame").
+
+    frames : (B, 4, 4) float64, the bones' world rest frames with the glTF joints' own axes, orthonormal.
+    parents : (B,) the parent bone of each, -1 for the root; order : the bones, parents first.
+    names : (B,) for the reasons given; synthetic : the synthetic root's index (its frame is the world's).
+    A bone's children are taken in index order (skin order), which breaks ties.
+    """
+    cos_on = math.cos(math.radians(ON_AXIS_DEG))
+    out: dict[int, BoneTangent] = {}
+    for b in order:
+        kids = [c for c, p in enumerate(parents) if p == b]
+        d = np.array([frames[b, :3, :3].T @ (frames[c, :3, 3] - frames[b, :3, 3]) for c in kids]).reshape(-1, 3)
+        dist = np.linalg.norm(d, axis=1)
+        use = dist > DIRECTION_EPS
+        if not use.any():
+            p = parents[b]
+            if p >= 0 and p != synthetic:
+                why = ("its children sit at its origin" if kids else "a leaf") + f": as its parent {names[p]}"
+                out[b] = BoneTangent(out[p].axis, out[p].sign, None, 0.0, why)
+            else:
+                why = "nothing to point at: " + ("the world's x" if b == synthetic else "the joint's own x")
+                out[b] = BoneTangent(0, 1.0, None, 0.0, why)
+            continue
+        cands = [c for c, ok in zip(kids, use) if ok]
+        u = d[use] / dist[use, None]
+        on = np.max(np.abs(u), axis=1) > cos_on
+        pick = u[on] if on.any() else u
+        mean = pick.mean(axis=0)
+        if np.linalg.norm(mean) <= DIRECTION_EPS:  # directions that cancel
+            mean = pick[0]
+        axis = int(np.argmax(np.abs(mean)))
+        sign = 1.0 if mean[axis] > 0 else -1.0
+        score = u[:, axis] * sign
+        t = int(np.argmax(score))
+        why = f"toward {names[cands[t]]}"
+        if len(cands) > 1:
+            why += (f"; {int(on.sum())} of its {len(cands)} children on a local axis" if on.any()
+                    else f"; the mean direction of its {len(cands)} children")
+        off = math.degrees(math.acos(min(1.0, float(score[t]))))
+        out[b] = BoneTangent(axis, sign, cands[t], off, why, len(cands))
+    return out
+
+
+def mapped_axis(axis, frame_axes: np.ndarray, field_name: str):
+    """The rig's joint axis for a mapping's ``axis`` (module docstring): a name of
+    ``kinematics.rig.AXIS_NAMES`` when it is one of the bone frame's axes, else ``[x, y, z]`` in the
+    bone frame. frame_axes (3, 3): the bone frame in the glTF joint's local frame (:func:`tangent_axes`),
+    a signed permutation, so the conversion is exact. Raises ConfigError (one line, naming `field_name`)."""
+    from kinematics.rig import AXIS_NAMES
+
+    if isinstance(axis, str):
+        if axis in AXIS_NAMES:
+            return axis
+        if axis not in GLTF_AXES:
+            plain = axis.strip().lower().removeprefix("+")  # "Z", "+y": a name written another way
+            near = [plain] if plain in MAPPING_AXES else difflib.get_close_matches(plain, MAPPING_AXES, n=1)
+            hint = f"; did you mean {near[0]!r}?" if near else ""
+            raise ConfigError([f"{field_name}: {axis!r} is not an axis (allowed: {', '.join(GLTF_AXES)}: the glTF "
+                               f"joint's local axes, as Blender's bone-local X, Y, Z; {', '.join(_AXES)}: the "
+                               f"imported bone's frame, tangent along the bone; or [x, y, z] in the glTF joint's "
+                               f"local frame){hint}"])
+        v = np.array(GLTF_AXES[axis])
+    else:
+        v = np.array(axis, dtype=float)
+        if not np.linalg.norm(v) > 1e-9:
+            raise ConfigError([f"{field_name}: zero vector; give a direction in the glTF joint's local frame, "
+                               "such as [0, 0, 1], or a name such as `z`"])
+    rig = np.asarray(frame_axes).T @ v
+    named = next((n for n, e in AXIS_NAMES.items() if np.array_equal(rig, e)), None)
+    return named if named is not None else [float(x) + 0.0 for x in rig]
+
+
 # --------------------------------------------------------------------------- the import
 
 @dataclass
@@ -448,6 +628,8 @@ class ImportResult:
     joints: list[JointReport] = field(default_factory=list)  # one per clip and mapped joint
     proposed_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)  # joint -> range_deg
     up: str = "y"  # the file's up axis: "y" turned to the rig's +Z (describe_up), "z" kept
+    # bone (a glTF joint) -> the joint's local axis its tangent is ("+y": along Blender's bones), file order
+    tangents: dict[str, str] = field(default_factory=dict)
 
 
 def _unique_names(gltf, joints: list[int]) -> list[str]:
@@ -475,7 +657,9 @@ def _the_skin(gltf, path: Path) -> int:
 
 def _bones(gltf, joints: list[int], names: list[str], mapping: MappingSpec, world: np.ndarray,
            path: Path, map_name: str, warnings: list[str]):
-    """Bone dicts of the rig file and the bone frames (B, 4, 4) they must reproduce."""
+    """Bone dicts of the rig file, the bone names and the bone frames (B, 4, 4) they must reproduce (the
+    joints' frames relabelled, tangent along the bone), the bone index of every skin joint, the
+    relabellings (B, 3, 3) (:func:`tangent_axes`) and the tangents chosen, all in bone (file) order."""
     joint_set = {n: i for i, n in enumerate(joints)}
     parents = _parents(gltf)
     parent_bone = []
@@ -503,7 +687,7 @@ def _bones(gltf, joints: list[int], names: list[str], mapping: MappingSpec, worl
         raise ConfigError([f"{map_name}: joints.{unknown[0]}: no glTF joint named {unknown[0]!r} in {path.name}{hint}"])
 
     order, bone_names, bone_parent = [], list(names), list(parent_bone)
-    all_frames = frames
+    all_frames, synthetic = frames, None
     if len(roots) > 1:  # a synthetic fixed root at the world origin
         root_name, k = "root", 2
         while root_name in bone_names:
@@ -511,7 +695,7 @@ def _bones(gltf, joints: list[int], names: list[str], mapping: MappingSpec, worl
         bone_names.append(root_name)
         bone_parent = [len(joints) if p < 0 else p for p in bone_parent] + [-1]
         all_frames = np.concatenate([frames, np.eye(4)[None]])
-        roots = [len(joints)]
+        roots, synthetic = [len(joints)], len(joints)
     children = {b: [c for c, p in enumerate(bone_parent) if p == b] for b in range(len(bone_names))}
     stack = [roots[0]]
     while stack:  # parents before children, children in skin order
@@ -519,11 +703,22 @@ def _bones(gltf, joints: list[int], names: list[str], mapping: MappingSpec, worl
         order.append(b)
         stack.extend(reversed(children[b]))
 
+    tangents = choose_tangents(all_frames, bone_parent, order, bone_names, synthetic)
+    relabel = np.array([tangents[b].axes for b in range(len(bone_names))])
+    rig_frames = all_frames.copy()
+    rig_frames[:, :3, :3] = all_frames[:, :3, :3] @ relabel  # exact: relabel is a signed permutation
+    off_axis = [f"{bone_names[b]} ({t.off_deg:.0f} deg off {bone_names[t.tip]})" for b, t in tangents.items()
+                if t.off_deg > OFF_AXIS_WARN_DEG and t.children == 1]  # a branching bone has no one child to reach
+    if off_axis:
+        warnings.append(f"{path.name}: bones {', '.join(off_axis)}: no local axis of the joint points at its "
+                        "child, so the bone's segment (its capsule in the simulation, the skeleton preview) "
+                        "misses the child; FK and the shows are exact (roll the bone in Blender so an axis "
+                        "points at the child, as its +Y does for a connected child)")
     out = []
     for b in order:
-        frame = all_frames[b]
-        kids = children[b]
-        length = float(np.linalg.norm(all_frames[kids[0], :3, 3] - frame[:3, 3])) if kids else 0.0
+        frame = rig_frames[b]
+        tip = tangents[b].tip
+        length = float(np.linalg.norm(all_frames[tip, :3, 3] - frame[:3, 3])) if tip is not None else 0.0
         bone = {"name": bone_names[b], "length": length}
         p = bone_parent[b]
         if p < 0:
@@ -531,7 +726,7 @@ def _bones(gltf, joints: list[int], names: list[str], mapping: MappingSpec, worl
             bone["tangent"] = [float(x) for x in frame[:3, 0]]
             bone["normal"] = [float(x) for x in frame[:3, 1]]
         else:
-            rel = np.linalg.inv(all_frames[p]) @ frame
+            rel = np.linalg.inv(rig_frames[p]) @ frame
             bone["parent"] = bone_names[p]
             bone["attach"] = [float(x) for x in rel[:3, 3]]
             axes, angles = intrinsic_angles(rel[:3, :3])
@@ -540,8 +735,11 @@ def _bones(gltf, joints: list[int], names: list[str], mapping: MappingSpec, worl
                 bone["rest_deg"] = rest
         if b < len(joints) and names[b] in mapping.joints:
             bone["joint"] = mapping.joints[names[b]].model_dump(mode="json", exclude_defaults=False)
+            bone["joint"]["axis"] = mapped_axis(mapping.joints[names[b]].axis, relabel[b],
+                                                f"{map_name}: joints.{names[b]}.axis")
         out.append(bone)
-    return out, [bone_names[b] for b in order], all_frames[order], {b: i for i, b in enumerate(order)}
+    return (out, [bone_names[b] for b in order], rig_frames[order], {b: i for i, b in enumerate(order)},
+            relabel[order], [tangents[b] for b in order])
 
 
 def _skinned_primitives(gltf, skin: int, path: Path):
@@ -666,11 +864,10 @@ SUGGEST_AXIS_DEG = 1.0
 
 
 def _axis_label(v: np.ndarray) -> str:
-    """A mapping's ``axis:`` for a unit vector in the bone frame: a name within 1 deg, else [x, y, z]."""
-    from kinematics.rig import AXIS_NAMES
-
-    for name, e in AXIS_NAMES.items():
-        if abs(float(np.dot(v, e))) > math.cos(math.radians(1.0)):  # the sign only flips the angles
+    """A mapping's ``axis:`` for a unit vector in the glTF joint's local frame: ``x``, ``y`` or ``z``
+    within 1 deg (either sign: the sign only flips the angles), else ``[x, y, z]``."""
+    for name in ("x", "y", "z"):
+        if abs(float(np.dot(v, GLTF_AXES[name]))) > math.cos(math.radians(1.0)):
             return name
     return "[" + ", ".join(f"{x:.3f}" for x in v) + "]"
 
@@ -689,7 +886,9 @@ class JointReport:
     lost_at_s: float
     error_deg: float = 0.0  # measured: largest |show - clip's angle| at the control ticks, after clamping
     clamped_deg: float = 0.0  # how far the clip went beyond the joint's range
-    turns_about: str | None = None  # where the projection loses much: the axis the clip turns it about most
+    # where the projection loses much: the axis the clip turns it about most, as a mapping's `axis:`
+    # (x, y, z or [x, y, z] in the glTF joint's local frame)
+    turns_about: str | None = None
 
     def describe(self, rate_hz: float, tolerance_deg: float) -> str:
         if not self.keys:
@@ -711,7 +910,7 @@ class JointReport:
 @dataclass(frozen=True, eq=False)
 class _Curves:
     """One clip sampled: grid (G,) s, ticks (G,) bool, angles and lost (G, M) radians per target, and
-    the axis (M, 3) each target turns about most (bone frame)."""
+    the axis (M, 3) each target turns about most (in its glTF joint's local frame)."""
 
     clip: Clip
     grid: np.ndarray
@@ -729,22 +928,27 @@ def _axis_vector(axis) -> np.ndarray:
     return v / (np.linalg.norm(v) or 1.0)  # a bad axis is the rig check's to report
 
 
-def _targets(bones: list[dict], bone_names: list[str], frames: np.ndarray, node_of: dict[int, int],
-             spec: MappingSpec):
+def _targets(bones: list[dict], bone_names: list[str], frames: np.ndarray, relabel: np.ndarray,
+             node_of: dict[int, int], spec: MappingSpec):
     """JointTargets of every bone that is a glTF joint (bone order), and of the mapped ones
-    (target index, glTF joint name = mapping key, the bone's rig-file dict)."""
+    (target index, glTF joint name = mapping key, the bone's rig-file dict).
+
+    The targets work in the glTF joints' own frames, as the clips' world matrices come: the rest
+    rotation between the joints' frames (``frames · relabel^T``, (B, 3, 3)) and the rig's axis turned
+    back into the joint's local frame (``relabel · axis``, exact). The angles are the rig's."""
     from .gltf_anim import JointTarget
 
+    own = frames[:, :3, :3] @ np.swapaxes(relabel, 1, 2)  # the glTF joints' frames (the world's: synthetic root)
     targets, mapped = [], []
     for i, bone in enumerate(bones):
         if i not in node_of:
             continue  # the synthetic root: never animated
         p = bone_names.index(bone["parent"]) if "parent" in bone else -1
-        parent_frame = frames[p, :3, :3] if p >= 0 else np.eye(3)
+        parent_frame = own[p] if p >= 0 else np.eye(3)
         joint = spec.joints.get(bone_names[i])
+        axis = relabel[i] @ _axis_vector(bone["joint"]["axis"]) if joint else None
         targets.append(JointTarget(name=joint.name if joint else bone_names[i], node=node_of[i],
-                                   parent_node=node_of.get(p, -1), rest=parent_frame.T @ frames[i, :3, :3],
-                                   axis=_axis_vector(joint.axis) if joint else None))
+                                   parent_node=node_of.get(p, -1), rest=parent_frame.T @ own[i], axis=axis))
         if joint:
             mapped.append((len(targets) - 1, bone_names[i], bone))
     return targets, mapped
@@ -1062,13 +1266,14 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
     world = world_matrices(gltf, root=root)
     names = _unique_names(gltf, joints)
     name = name or spec.name or path.stem
-    bones, bone_names, frames, where = _bones(gltf, joints, names, spec, world, path, map_name, warnings)
+    bones, bone_names, frames, where, relabel, tangents = _bones(gltf, joints, names, spec, world, path,
+                                                                 map_name, warnings)
     vertices, faces, idx, w, renorm = _shell_arrays(gltf, buffers, skin, skin_i, joints, world, where,
                                                     bone_names, path, warnings)
 
     # animation: the clips' angles decide the proposed ranges, so they come before the rig
     node_of = {i: joints[b] for b, i in where.items() if b < len(joints)}
-    targets, mapped = _targets(bones, bone_names, frames, node_of, spec)
+    targets, mapped = _targets(bones, bone_names, frames, relabel, node_of, spec)
     curves = _clip_curves(gltf, read_clips(gltf, buffers, path), targets, spec.control_rate_hz, root)
     warnings += _motion_warnings(gltf, curves, targets, path, map_name)
     ranges, proposed = _ranges(spec, mapped, curves, path, map_name, warnings)
@@ -1094,8 +1299,8 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
 
     turn = ("turned from glTF's +Y up to +Z up, (x, y, z) -> (x, -z, y)" if up == "y"
             else "in the file's coordinates (--up z)")
-    text = (f"# imported from {path.name} by `puppetrig import`; bone frames are the glTF joints' frames, "
-            f"{turn}\n"
+    text = (f"# imported from {path.name} by `puppetrig import`, {turn}\n"
+            + _frames_comment(bones, bone_names, tangents, where, len(joints), spec, map_name)
             + "".join(f"# {j}: range_deg proposed from the clips' angles; narrow it to what the mechanism allows\n"
                       for j in proposed)
             + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120))
@@ -1104,5 +1309,28 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
     write_atomic(rig_path, text)
     show_paths, reports = _write_shows(curves, clip_tracks, rig_path, out_dir, name, path,
                                        spec.control_rate_hz, tolerance_deg, warnings)
+    joint_tangents = {n: t.label for i, (n, t) in enumerate(zip(bone_names, tangents))
+                     if i in node_of}
     return ImportResult(rig_path, mesh_path, weights_path, bone_names, len(vertices), renorm, warnings,
-                        show_paths, reports, proposed, up)
+                        show_paths, reports, proposed, up, joint_tangents)
+
+
+def _frames_comment(bones: list[dict], bone_names: list[str], tangents, where: dict[int, int], n_joints: int,
+                    spec: MappingSpec, map_name: str) -> str:
+    """The rig file's header lines on the bone frames (which glTF local axis each tangent is) and on the
+    mapped axes (what the mapping's glTF-local axis became in the bone frame)."""
+    synthetic = {i for b, i in where.items() if b >= n_joints}
+    lines = ["# bone frames: each glTF joint's frame with its axes relabelled so the tangent runs along the bone "
+             "(toward its child);", "# the axes named are the joint's local ones (Blender's bone-local X, Y, Z):"]
+    for i, (name, t) in enumerate(zip(bone_names, tangents)):
+        whose = " (synthetic, the world's axes)" if i in synthetic else ""
+        off = f", {t.off_deg:.1f} deg off it" if t.off_deg >= 0.05 else ""
+        lines.append(f"#   {name}{whose}: {t.describe()} ({t.why}{off})")
+    for bone in bones:
+        joint = bone.get("joint")
+        given = spec.joints[bone["name"]].axis if joint else None
+        if joint and not (isinstance(given, str) and given == joint["axis"]):
+            shown = given if isinstance(given, str) else "[" + ", ".join(f"{x:g}" for x in given) + "]"
+            lines.append(f"# {joint['name']}: axis {shown} of {map_name} (in {bone['name']}'s glTF frame) is the "
+                         f"bone frame's {joint['axis']}")
+    return "".join(line + "\n" for line in lines)

@@ -14,9 +14,11 @@ def add_import_parser(sub) -> None:
     imp = sub.add_parser(
         "import", help="import a skinned glTF model (.glb / .gltf) as a rig, shell mesh, weights and shows",
         description="Read a glTF 2.0 model with exactly one skin (one armature): every skin joint becomes a bone "
-                    "(frame = the joint's rest frame), the joints named in --map get a hinge and a servo, the "
-                    "others are fixed. Writes DIR/NAME.yaml (the rig), DIR/NAME.ply (the shell in the rest pose), "
-                    "DIR/NAME.weights.npz (its skin weights) and DIR/NAME.CLIP.show.yaml per animation clip. "
+                    "(frame = the joint's rest frame with its axes relabelled so that the tangent runs along the "
+                    "bone, toward its child: +y for Blender's bones), the joints named in --map get a hinge and a "
+                    "servo, the others are fixed. Writes DIR/NAME.yaml (the rig), DIR/NAME.ply (the shell in the "
+                    "rest pose), DIR/NAME.weights.npz (its skin weights) and DIR/NAME.CLIP.show.yaml per animation "
+                    "clip. "
                     "A mapped joint's angle is its rotation's twist about the mapped axis; what the hinge cannot "
                     "do (the swing) is reported per clip and joint. Shows keep the clip's own keys where they "
                     "are exact (STEP, or LINEAR about the axis alone), else linear keys within --tolerance-deg. "
@@ -27,7 +29,13 @@ def add_import_parser(sub) -> None:
     imp.add_argument("model", help="the .glb, or .gltf with its .bin beside it")
     imp.add_argument("--map", dest="mapping", metavar="MAP",
                      help="servo mapping YAML: joints: {<glTF joint>: {name, axis, range_deg (optional), "
-                          "max_speed_dps, max_accel_dps2, servo: {id, model}}} (default: no joints, every bone fixed)")
+                          "max_speed_dps, max_accel_dps2, servo: {id, model}}} (default: no joints, every bone "
+                          "fixed). axis: x, y, z, -x, -y or -z, the glTF joint's own local axes (Blender's "
+                          "bone-local X, Y, Z; Blender's +Y runs along the bone); or tangent, normal, binormal, "
+                          "the imported bone's frame (tangent along the bone, so a tangent hinge is a twist; "
+                          "normal the local axis after it, x -> y -> z -> x; binormal = tangent x normal; the "
+                          "rig file's header lists them per bone); or [x, y, z] in the glTF joint's local "
+                          "frame. The rig file gets the same axis in its bone frame")
     imp.add_argument("--out", required=True, metavar="DIR",
                      help="folder to write the rig, mesh, weights and shows into")
     imp.add_argument("--name", help="rig and file name (default: the mapping's `name`, else the model's stem)")
@@ -39,12 +47,12 @@ def add_import_parser(sub) -> None:
                           "model +90 deg about x, (x, y, z) -> (x, -z, y), so glTF's +Y up becomes the rig's +Z up "
                           "and glTF's front (+Z) the rig's -Y. z: the file is +Z up already (exported Z-up, as some "
                           "tools do): keep its coordinates. Only world positions and directions turn; a mapped "
-                          "axis (in the bone's frame) and the shows' angles are the same either way")
+                          "axis (in the joint's local frame) and the shows' angles are the same either way")
     imp.set_defaults(func=cmd_import)
 
 
 def cmd_import(args) -> int:
-    from .gltf_import import describe_up, import_gltf
+    from .gltf_import import describe_tangents, describe_up, import_gltf
 
     result = import_gltf(args.model, args.mapping, args.out, name=args.name, tolerance_deg=args.tolerance_deg,
                          up=args.up)
@@ -56,6 +64,9 @@ def cmd_import(args) -> int:
     print(f"import: wrote {result.rig_path} ({len(result.bone_names)} bones), {result.mesh_path} "
           f"({result.n_vertices} vertices), {result.weights_path}")
     print(f"import: coordinates: {describe_up(result.up)}")
+    if result.tangents:
+        print(f"import: bone frames: tangent along each bone, {describe_tangents(result.tangents)} "
+              f"(per bone in {result.rig_path.name}'s header)")
     for joint, (lo, hi) in result.proposed_ranges.items():
         print(f"import: {joint}: range_deg proposed {lo:g}..{hi:g} from the clips; narrow it to what the "
               "mechanism allows")

@@ -1,7 +1,8 @@
 """`puppetrig import` of animation clips: glTF samplers, swing-twist projection, show keys (issue #8).
 
 The models are the two-bone skinned cylinder of test_gltf_import (nodes 0 root, 1 arm, 2 body = the
-mesh, 3 armature), animated here; the arm's joint turns about its local z (mapping axis binormal).
+mesh, 3 armature), animated here; the arm's joint turns about its local z (mapping axis z; the bone
+frame's binormal, as both bones point along their local x).
 References are computed independently: scipy rotations and a scalar Hermite loop written out below.
 The rig's world is glTF's turned by R_UP (+Y up -> +Z up), so FK is compared with ``R_UP @`` the
 hierarchy's world matrices; the angles are the same with the turn and without it (``--up z``).
@@ -22,7 +23,21 @@ from controller.gltf_import import import_gltf, read_model_clips  # noqa: E402
 from controller.show import load_show  # noqa: E402
 from kinematics import load_rig  # noqa: E402
 
-from .test_gltf_import import MAPPING, POSES, R_UP, _import, _model, _one_line_error, _trs  # noqa: E402
+from .test_gltf_import import (  # noqa: E402
+    CHAIN,
+    CHAIN_AXES,
+    CHAIN_NAMES,
+    CHAIN_TIPS,
+    MAPPING,
+    POSES,
+    R_UP,
+    _chain_import,
+    _chain_world,
+    _import,
+    _model,
+    _one_line_error,
+    _trs,
+)
 
 ROOT, ARM, BODY = 0, 1, 2
 REST_ARM = Rotation.from_quat(POSES["exact"]["child_q"])  # scipy: (x, y, z, w), as glTF
@@ -179,7 +194,7 @@ def test_fk_equals_gltf_hierarchy_at_key_times(tmp_path, interp, kind, from_clip
 BOTH = MAPPING + """\
   root:
     name: base
-    axis: normal
+    axis: y
     range_deg: [-90, 90]
     max_speed_dps: 180
     max_accel_dps2: 900
@@ -338,3 +353,61 @@ def test_bad_animations_are_one_line_errors(tmp_path, break_it, needles):
 def test_bad_tolerance(tmp_path):
     path, *_ = _model(tmp_path)
     _one_line_error(lambda: import_gltf(path, None, tmp_path, tolerance_deg=0.0), "--tolerance-deg")
+
+
+# --------------------------------------------------------------------------- bone frames along the bones
+
+
+#: The Blender-like armature's clip: each mapped joint turned about a positive local axis of its own by
+#: theta(t) (K,) rad; the sign its show angle must have: +1 where that is the mapped axis, -1 where the
+#: mapping names its opposite (nod: [0, 0, -1]; wag: -y). (joint node, rig joint, local axis, scale, sign)
+CHAIN_CLIP = (("hips", "turn", (0, 1, 0), 1.0, 1.0), ("spine", "waist", (1, 0, 0), 0.8, 1.0),
+              ("neck", "nod", (0, 0, 1), -0.6, -1.0), ("forearm_L", "elbow", (0, 0, 1), 1.2, 1.0),
+              ("tail", "wag", (0, 1, 0), 0.5, -1.0))
+
+
+def _chain_channel(name, axis, theta):
+    """A LINEAR rotation channel turning CHAIN joint `name` about its local `axis` by `theta` (K,) at TIMES."""
+    node = CHAIN_NAMES.index(name)
+    rest = Rotation.from_quat(CHAIN[node][3])
+    values = (rest * Rotation.from_rotvec(np.outer(theta, axis))).as_quat()
+    return (node, "rotation", "LINEAR", TIMES, values)
+
+
+def test_blender_chain_angles_origins_and_tips_follow_the_hierarchy(tmp_path):
+    """The Blender-like armature (bones along their local +y, the tail along -z), animated: the shows'
+    angles are the clip's turns about the mapped glTF-local axes, sign included (a mapped -z turns the
+    sign of a turn about +z); the rig's bone origins and tips (Rig.tips) land on the joints' and their
+    children's world positions, and its frames are the joints' relabelled, at rest and at the key times,
+    against the node hierarchy walked here (test_gltf_import._chain_world)."""
+    thetas = {j: s * THETA for _, j, _, s, _ in CHAIN_CLIP}
+    clip = {"name": "dance", "channels": [_chain_channel(n, a, thetas[j]) for n, j, a, _, _ in CHAIN_CLIP]}
+    result = _chain_import(tmp_path, [clip])
+    assert not result.warnings, result.warnings
+    assert all(r.from_clip and r.lost_deg < 1e-4 for r in result.joints)  # LINEAR about the axis: exact
+    rig = load_rig(result.rig_path)
+    show = load_show(result.show_paths[0], rig=rig)
+    angles = show.sample(TIMES)
+    for _, joint, _, _, sign in CHAIN_CLIP:
+        np.testing.assert_allclose(angles[:, rig.joint_names.index(joint)], sign * thetas[joint], atol=1e-6)
+    index = {n: i for i, n in enumerate(CHAIN_NAMES)}
+    fk = rig.forward(angles)
+    tips = rig.tips(fk)
+    for k in range(len(TIMES)):  # the rest pose is TIMES[0] (theta 0)
+        world = _chain_world({n: (a, thetas[j][k]) for n, j, a, _, _ in CHAIN_CLIP})
+        np.testing.assert_allclose(fk[k, :, :3, 3], world[:, :3, 3], atol=1e-6)  # float32 keys
+        np.testing.assert_allclose(fk[k, :, :3, :3], world[:, :3, :3] @ np.array([CHAIN_AXES[n] for n in CHAIN_NAMES]),
+                                   atol=1e-6)
+        for bone, child in CHAIN_TIPS.items():
+            np.testing.assert_allclose(tips[k, index[bone]], world[index[child], :3, 3], atol=1e-6)
+
+
+def test_blender_chain_off_axis_hint_names_the_gltf_axis(tmp_path):
+    """The waist (spine, mapped `x`) twisted 40 deg about the bone, its local +y: all of it is lost, and
+    the hint names the axis in the mapping's words, `y` (not the bone frame's `tangent`)."""
+    twist = np.radians([0.0, 40.0, 40.0, 40.0])
+    result = _chain_import(tmp_path, [{"name": "twist", "channels": [_chain_channel("spine", (0, 1, 0), twist)]}])
+    report, = [r for r in result.joints if r.joint == "waist"]
+    assert report.lost_deg == pytest.approx(40.0, abs=1e-4) and report.turns_about == "y"
+    assert "the clip turns it mostly about y" in report.describe(100, 0.25)
+    assert report.keys == 0 and not result.show_paths  # no angle about x: the waist holds rest

@@ -22,8 +22,17 @@ from skin_preview import skin  # noqa: E402
 from skin_preview.shell import shell_for  # noqa: E402
 
 from ..kinematics.rigs import CONFIGS  # noqa: E402
-from .test_gltf_anim import _clip  # noqa: E402
-from .test_gltf_import import MAPPING, R_UP, _gltf_skin, _model, _world  # noqa: E402
+from .test_gltf_anim import CHAIN_CLIP, THETA, _chain_channel, _clip  # noqa: E402
+from .test_gltf_import import (  # noqa: E402
+    CHAIN_NAMES,
+    CHAIN_TIPS,
+    MAPPING,
+    R_UP,
+    _chain_import,
+    _gltf_skin,
+    _model,
+    _world,
+)
 
 WAVE = CONFIGS / "shows" / "wave.yaml"
 
@@ -222,3 +231,42 @@ def test_round_trip_import_export_import(tmp_path, thin):
         assert shell2.n_vertices == shell.n_vertices
         d = np.linalg.norm(shell.vertices[:, None] - shell2.vertices[None], axis=2)
         assert d.min(axis=1).max() < 1e-6  # float32 positions
+
+
+def test_round_trip_of_a_blender_chain(tmp_path):
+    """The Blender-like armature (bones along their local +y, the tail along -z), imported with a mapping
+    in glTF-local words, exported, and imported again. The export writes the rig's bone frames as the
+    joints' frames, so every child now lies on its parent's local +x and the re-import picks +x for every
+    bone (the identity relabelling): the same rig and the same angles. The mapping for the exported file
+    takes the rig file's own axes (tangent / normal / binormal or a bone-frame vector), which name the
+    exported joints' local axes."""
+    import yaml
+
+    clip = {"name": "dance", "channels": [_chain_channel(n, a, s * THETA) for n, _, a, s, _ in CHAIN_CLIP]}
+    result = _chain_import(tmp_path, [clip], out="first")
+    rig = load_rig(result.rig_path)
+    glb = tmp_path / "dance.glb"
+    assert preview(result.show_paths[0], "--out", glb) == 0
+    doc, _ = _read(glb)
+    index = {n: i for i, n in enumerate(CHAIN_NAMES)}
+    for bone, child in CHAIN_TIPS.items():  # along the exported joint's local +x
+        np.testing.assert_allclose(doc.nodes[index[child]].translation, [rig.bones[index[bone]].length, 0, 0],
+                                   atol=1e-12)
+
+    bones = yaml.safe_load(result.rig_path.read_text())["bones"]
+    joints = {b["name"]: b["joint"] for b in bones if "joint" in b}
+    (tmp_path / "again.yaml").write_text(yaml.safe_dump({"joints": joints}))
+    (tmp_path / "second").mkdir()
+    again = import_gltf(glb, tmp_path / "again.yaml", tmp_path / "second", name="blender")
+    assert again.tangents == {n: "+x" for n in CHAIN_NAMES}
+    assert not again.warnings, again.warnings
+    rig2 = load_rig(again.rig_path)
+    assert rig2.bone_names == rig.bone_names and rig2.joint_names == rig.joint_names
+    assert [b.parent for b in rig2.bones] == [b.parent for b in rig.bones]
+    assert [b.length for b in rig2.bones] == pytest.approx([b.length for b in rig.bones], abs=1e-12)
+    np.testing.assert_allclose([b.offset for b in rig2.bones], [b.offset for b in rig.bones], atol=1e-12)
+    np.testing.assert_array_equal([j.axis for j in rig2.joints], [j.axis for j in rig.joints])
+    show, show2 = load_show(result.show_paths[0], rig=rig), load_show(again.show_paths[0], rig=rig2)
+    ticks = np.arange(int(show.duration * 100) + 1) / 100
+    assert np.degrees(np.abs(show2.sample(ticks) - show.sample(ticks))).max() <= 1e-4  # float32 keys
+    assert all(r.from_clip for r in again.joints)

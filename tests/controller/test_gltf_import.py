@@ -52,11 +52,14 @@ POSES = {
 #: a rigid transform the mesh is authored in (its inverse sits in the inverse bind matrices)
 G = np.array([[0.0, -1.0, 0.0, 0.03125], [1.0, 0.0, 0.0, -0.0625], [0.0, 0.0, 1.0, 0.125], [0, 0, 0, 1.0]])
 
+#: the elbow turns about the arm joint's glTF local z. The arm points along its local x (its parent's
+#: choice: it is a leaf and the root's child lies on the root's x), so z is the bone frame's binormal
+#: (before the import relabelled bone frames, this mapping said `axis: binormal` for the same axis).
 MAPPING = """\
 joints:
   arm:
     name: elbow
-    axis: binormal
+    axis: z
     range_deg: [-90, 90]
     max_speed_dps: 180
     max_accel_dps2: 900
@@ -247,7 +250,8 @@ def test_a_chain_up_in_gltf_stands_up_in_the_rig(tmp_path):
     along it. Worked by hand: glTF (x, y, z) is the rig's (x, -z, y), so the root is at (0.25, -0.125, 0.5)
     and the arm 1 m above it. The root's frame in glTF, Rot(z, 90 deg), has the columns x = (0, 1, 0),
     y = (-1, 0, 0), z = (0, 0, 1); turned: tangent (0, 0, 1), normal (-1, 0, 0), binormal (0, -1, 0).
-    The elbow (binormal) then swings the arm in the rig's x-z plane, its tangent cos θ·up + sin θ·normal."""
+    The elbow (axis z, the arm's binormal: the arm, a leaf, points along its local x as the root does)
+    then swings the arm in the rig's x-z plane, its tangent cos θ·up + sin θ·normal."""
     result, _ = _import(tmp_path, pose="upright")
     rig = load_rig(result.rig_path)
     rest = rig.rest()
@@ -255,7 +259,8 @@ def test_a_chain_up_in_gltf_stands_up_in_the_rig(tmp_path):
     np.testing.assert_allclose(rest[0, :3, :3], [[0, -1, 0], [0, 0, -1], [1, 0, 0]], atol=1e-12)
     np.testing.assert_allclose(rest[1, :3, :3], rest[0, :3, :3], atol=1e-12)
     assert rig.bones[0].length == pytest.approx(1.0)
-    np.testing.assert_allclose(rig.joints[0].axis, [0, 0, 1])  # binormal, in the bone's frame, as mapped
+    np.testing.assert_allclose(rig.joints[0].axis, [0, 0, 1])  # z mapped: the bone frame's binormal
+    assert result.tangents == {"root": "+x", "arm": "+x"}
     for theta, tangent in ((math.pi / 2, [-1, 0, 0]), (-math.pi / 2, [1, 0, 0]), (math.pi / 6, [-0.5, 0, 0.75 ** 0.5])):
         np.testing.assert_allclose(rig.forward([theta])[1, :3, 0], tangent, atol=1e-12)
     text = result.rig_path.read_text()
@@ -357,6 +362,8 @@ def test_cli_import(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "wrote" in out
     assert "import: coordinates: glTF +Y up turned to the rig's +Z up, +90 deg about x: (x, y, z) -> (x, -z, y)" in out
+    assert ("import: bone frames: tangent along each bone, the glTF joint's local +x for 2 bones "
+            "(per bone in puppet.yaml's header)") in out
     args = parser.parse_args(["import", str(path), "--out", str(tmp_path), "--up", "z"])
     assert args.func(args) == 0
     assert "import: coordinates: the file taken as +Z up (--up z): coordinates unchanged" in capsys.readouterr().out
@@ -366,7 +373,10 @@ def test_cli_import(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("edit, needles", [
-    (("axis: binormal", "axis: sideways"), ("servos.yaml: joints.arm.axis", "'sideways' is not an axis")),
+    (("axis: z", "axis: sideways"), ("servos.yaml: joints.arm.axis", "'sideways' is not an axis",
+                                     "x, y, z, -x, -y, -z: the glTF joint's local axes", "tangent, normal, binormal")),
+    (("axis: z", "axis: Z"), ("servos.yaml: joints.arm.axis", "'Z' is not an axis", "did you mean 'z'?")),
+    (("axis: z", "axis: [0, 0, 0]"), ("servos.yaml: joints.arm.axis", "zero vector")),
     (("model: XM430-W350", "model: XM430"), ("servos.yaml: joints.arm.servo.model", "unknown servo model")),
     (("range_deg: [-90, 90]", "range_deg: [90, -90]"), ("servos.yaml: joints.arm.range_deg", "min 90")),
 ])
@@ -375,3 +385,246 @@ def test_bad_joint_fields_are_named_in_the_mapping(tmp_path, edit, needles):
     path, *_ = _model(tmp_path)
     (tmp_path / "servos.yaml").write_text(MAPPING.replace(*edit))
     _one_line_error(lambda: import_gltf(path, tmp_path / "servos.yaml", tmp_path), *needles)
+
+
+# --------------------------------------------------------------------------- bone frames along the bones
+
+
+#: A Blender-like armature, as Blender's exporter writes one: each bone's glTF local frame is its Blender
+#: bone frame, +y along the bone, so a connected child sits at (0, length, 0). arm_L and tail are not
+#: connected (their heads are off their parents' axes); the tail runs along its local -z, as another
+#: tool might write it. (name, parent joint or -1, translation, rotation (x, y, z, w)); skin joints in
+#: this order. The armature node above the hips is turned and moved, as an object in Blender may be.
+CHAIN = (
+    ("hips", -1, (0.0, 0.9, 0.05), _q([1, 0, 0], 0.1)),
+    ("spine", 0, (0.0, 0.3, 0.0), _q([1, 0, 0], -0.2)),
+    ("neck", 1, (0.0, 0.25, 0.0), _q([0, 0, 1], 0.3)),
+    ("head", 2, (0.0, 0.125, 0.0), _q([1, 0, 0], 0.35)),
+    ("arm_L", 1, (0.125, 0.22, 0.01), _q([0, 0, 1], -1.4)),
+    ("forearm_L", 4, (0.0, 0.28, 0.0), _q([1, 0, 0], 0.5)),
+    ("hand_L", 5, (0.0, 0.25, 0.0), _q([0, 1, 0], 0.2)),
+    ("tail", 0, (0.0, -0.05, -0.1), (0.0, 0.0, 0.0, 1.0)),
+    ("tail_tip", 7, (0.0, 0.0, -0.3), _q([1, 0, 0], 0.25)),
+)
+CHAIN_NAMES = tuple(c[0] for c in CHAIN)
+ARMATURE = ((0.5, 0.0, -0.25), _q([0, 1, 0], 0.5))
+#: the child each bone's tangent points at (its tip), by hand: the on-axis child where there are two
+CHAIN_TIPS = {"hips": "spine", "spine": "neck", "neck": "head", "arm_L": "forearm_L", "forearm_L": "hand_L",
+              "tail": "tail_tip"}
+#: the bone frame (tangent, normal, binormal columns) in the glTF joint's local frame, by hand:
+#: tangent +y: normal +z, binormal +x; tangent -z: normal +x (next after z), binormal -z × x = -y
+ALONG_Y = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+ALONG_MINUS_Z = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
+CHAIN_AXES = {n: ALONG_MINUS_Z if n.startswith("tail") else ALONG_Y for n in CHAIN_NAMES}
+
+#: the mapping, in glTF-local words where a Blender user knows them: (joint, axis as written, the same
+#: axis as a vector in the glTF joint's local frame, the rig's axis it becomes, by hand)
+CHAIN_JOINTS = (
+    ("hips", "turn", "tangent", (0, 1, 0), "tangent"),  # a twist: about the bone, the joint's +y
+    ("spine", "waist", "x", (1, 0, 0), "binormal"),
+    ("neck", "nod", "[0, 0, -1]", (0, 0, -1), [0.0, -1.0, 0.0]),  # -z = -normal
+    ("forearm_L", "elbow", "z", (0, 0, 1), "normal"),
+    ("tail", "wag", "-y", (0, -1, 0), "binormal"),  # the tail's binormal is -y
+)
+CHAIN_MAPPING = "joints:\n" + "".join(
+    f"  {j}: {{name: {n}, axis: {a}, range_deg: [-90, 90], max_speed_dps: 180, max_accel_dps2: 900, "
+    f"servo: {{id: {i + 1}, model: XM430-W350}}}}\n" for i, (j, n, a, _, _) in enumerate(CHAIN_JOINTS))
+
+
+def _chain_world(turns=None):
+    """World matrices (J, 4, 4) of CHAIN's joints in the rig's world (R_UP @ glTF's), walked here down
+    the hierarchy; ``turns[name] = (axis (3,) in the joint's local frame, angle)`` follows a joint's
+    own rotation."""
+    turns = turns or {}
+    armature = R_UP @ _trs(*ARMATURE)
+    out = []
+    for name, parent, t, q in CHAIN:
+        axis, angle = turns.get(name, ((0.0, 0.0, 1.0), 0.0))
+        local = _trs(t, q, rotation_about(np.array(axis, float) / np.linalg.norm(axis), angle))
+        out.append((armature if parent < 0 else out[parent]) @ local)
+    return np.array(out)
+
+
+def _chain_model(tmp_path, animations=(), name="blender"):
+    """CHAIN as a .glb: nodes 0..8 the joints, 9 the armature, 10 the mesh (a small tetrahedron at each
+    joint, weighted to it alone). animations: as for `_model`, node = the joint's index in CHAIN."""
+    world = np.linalg.inv(R_UP) @ _chain_world()  # glTF's own world
+    tet = 0.02 * np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [-0.6, -0.6, -0.6]])
+    pos = (world[:, None, :3, 3] + tet[None]).reshape(-1, 3).astype(np.float32)
+    faces = (np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [2, 3, 0]])[None] + 4 * np.arange(len(CHAIN))[:, None, None])
+    joints = np.zeros((len(pos), 4), np.uint8)
+    joints[:, 0] = np.repeat(np.arange(len(CHAIN)), 4)
+    weights = np.zeros((len(pos), 4), np.float32)
+    weights[:, 0] = 1.0
+    ibm = np.linalg.inv(world).transpose(0, 2, 1).astype(np.float32)
+    blobs, views, accessors = [], [], []
+
+    def acc(array, ctype, type_, count, **kw):
+        data = np.ascontiguousarray(array).tobytes()
+        views.append(g.BufferView(buffer=0, byteOffset=sum(len(b) for b in blobs), byteLength=len(data)))
+        blobs.append(data + b"\0" * (-len(data) % 4))
+        accessors.append(g.Accessor(bufferView=len(views) - 1, componentType=ctype, count=count, type=type_, **kw))
+        return len(accessors) - 1
+
+    prim = g.Primitive(attributes=g.Attributes(
+        POSITION=acc(pos, g.FLOAT, g.VEC3, len(pos), max=pos.max(0).tolist(), min=pos.min(0).tolist()),
+        JOINTS_0=acc(joints, g.UNSIGNED_BYTE, g.VEC4, len(pos)), WEIGHTS_0=acc(weights, g.FLOAT, g.VEC4, len(pos))),
+        indices=acc(faces.astype(np.uint16), g.UNSIGNED_SHORT, g.SCALAR, faces.size), mode=4)
+    anims = []
+    for clip in animations:
+        samplers, channels = [], []
+        for node, path_, interp, times, values in clip["channels"]:
+            t32, v32 = np.asarray(times, np.float32), np.asarray(values, np.float32)
+            a_in = acc(t32, g.FLOAT, g.SCALAR, len(t32), min=[float(t32.min())], max=[float(t32.max())])
+            samplers.append(g.AnimationSampler(input=a_in, output=acc(v32, g.FLOAT, g.VEC4, len(v32)),
+                                               interpolation=interp))
+            channels.append(g.AnimationChannel(sampler=len(samplers) - 1,
+                                               target=g.AnimationChannelTarget(node=node, path=path_)))
+        anims.append(g.Animation(name=clip["name"], samplers=samplers, channels=channels))
+    nodes = [g.Node(name=n, translation=list(t), rotation=list(q),
+                    children=[c for c, (_, p, _, _) in enumerate(CHAIN) if p == i] or None)
+             for i, (n, _, t, q) in enumerate(CHAIN)]
+    nodes += [g.Node(name="Armature", translation=list(ARMATURE[0]), rotation=list(ARMATURE[1]), children=[0, 10]),
+              g.Node(name="Body", mesh=0, skin=0)]
+    skin = g.Skin(joints=list(range(len(CHAIN))), inverseBindMatrices=acc(ibm, g.FLOAT, g.MAT4, len(CHAIN)))
+    blob = b"".join(blobs)
+    model = g.GLTF2(asset=g.Asset(version="2.0"), scene=0, scenes=[g.Scene(nodes=[9])], nodes=nodes,
+                    meshes=[g.Mesh(primitives=[prim])], accessors=accessors, animations=anims, bufferViews=views,
+                    skins=[skin], buffers=[g.Buffer(byteLength=len(blob))])
+    model.set_binary_blob(blob)
+    path = tmp_path / f"{name}.glb"
+    model.save_binary(str(path))
+    return path
+
+
+def _chain_import(tmp_path, animations=(), mapping=CHAIN_MAPPING, out="out"):
+    path = _chain_model(tmp_path, animations)
+    (tmp_path / "servos.yaml").write_text(mapping)
+    (tmp_path / out).mkdir(exist_ok=True)
+    return import_gltf(path, tmp_path / "servos.yaml", tmp_path / out)
+
+
+def test_tangent_axes_are_right_handed_relabellings():
+    from controller.gltf_import import tangent_axes
+
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            a = tangent_axes(axis, sign)
+            np.testing.assert_array_equal(a[:, 0], sign * np.eye(3)[axis])  # the tangent
+            np.testing.assert_array_equal(a[:, 1], np.eye(3)[(axis + 1) % 3])  # the next axis, cyclic
+            np.testing.assert_array_equal(np.cross(a[:, 0], a[:, 1]), a[:, 2])
+            np.testing.assert_array_equal(a.T @ a, np.eye(3))
+            assert np.linalg.det(a) == pytest.approx(1.0)
+    np.testing.assert_array_equal(tangent_axes(1, 1.0), ALONG_Y)
+    np.testing.assert_array_equal(tangent_axes(2, -1.0), ALONG_MINUS_Z)
+
+
+def test_choose_tangents_rules():
+    """One bone with children placed in its own (identity) frame: a child on an axis decides; none on an
+    axis: their mean direction; directions that cancel: the first child's; a leaf: its parent's axis."""
+    from controller.gltf_import import choose_tangents
+
+    def frames(*points):
+        out = np.tile(np.eye(4), (len(points) + 1, 1, 1))
+        out[1:, :3, 3] = np.reshape(points, (-1, 3))
+        return out
+
+    def choose(*points):
+        f = frames(*points)
+        parents = [-1] + [0] * len(points)
+        return choose_tangents(f, parents, list(range(len(f))), ["b"] + [f"c{i}" for i in range(len(points))])
+
+    on_axis = choose([0.0, 0.0, -0.2], [0.3, 0.3, 0.05], [-0.3, 0.25, 0.05])  # two children up, off-axis
+    assert (on_axis[0].label, on_axis[0].tip, on_axis[0].off_deg) == ("-z", 1, 0.0)
+    assert on_axis[0].why == "toward c0; 1 of its 3 children on a local axis"
+    assert on_axis[1].label == "-z" and on_axis[1].why == "a leaf: as its parent b" and on_axis[1].tip is None
+    mean = choose([0.1, 0.5, 0.3], [-0.1, 0.5, 0.3])  # neither on an axis; the mean (0, 0.5, 0.3) is +y
+    assert (mean[0].label, mean[0].tip) == ("+y", 1)  # equal scores: the first child
+    assert mean[0].off_deg == pytest.approx(math.degrees(math.acos(0.5 / math.sqrt(0.35))))
+    cancel = choose([0.3, 0.1, 0.0], [-0.3, -0.1, 0.0])
+    assert (cancel[0].label, cancel[0].tip) == ("+x", 1)
+    alone = choose_tangents(frames(), [-1], [0], ["b"])[0]
+    assert (alone.label, alone.tip, alone.why) == ("+x", None, "nothing to point at: the joint's own x")
+    at_origin = choose([0.0, 0.0, 0.0])  # a zero-length bone (two hinges at one point): nothing to point at
+    assert at_origin[0].label == "+x" and at_origin[0].tip is None
+
+
+def test_blender_bones_point_along_their_child(tmp_path):
+    """The Blender-like armature: every bone's frame is its joint's frame relabelled, tangent along the
+    joint's local +y (the tail's: -z); origins and tips (Rig.tips, origin + tangent · length) land on
+    the joints' and their children's world positions, computed here from the node hierarchy; leaves
+    have length 0. Mapped axes name the same physical axis as the mapping did in glTF local words."""
+    result = _chain_import(tmp_path)
+    assert not result.warnings, result.warnings
+    rig = load_rig(result.rig_path)
+    assert rig.bone_names == CHAIN_NAMES
+    assert result.tangents == {n: "-z" if n.startswith("tail") else "+y" for n in CHAIN_NAMES}
+    world, rest = _chain_world(), rig.rest()
+    index = {n: i for i, n in enumerate(CHAIN_NAMES)}
+    for b, name in enumerate(CHAIN_NAMES):
+        np.testing.assert_allclose(rest[b, :3, 3], world[b, :3, 3], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(rest[b, :3, :3], world[b, :3, :3] @ CHAIN_AXES[name], rtol=0, atol=1e-12)
+        tip = rig.tips(rest)[b]
+        if name in CHAIN_TIPS:
+            np.testing.assert_allclose(tip, world[index[CHAIN_TIPS[name]], :3, 3], rtol=0, atol=1e-12)
+        else:
+            assert rig.bones[b].length == 0.0
+    assert [b.length for b in rig.bones[:4]] == pytest.approx([0.3, 0.25, 0.125, 0.0], abs=1e-12)
+    for (gname, jname, _, local_axis, rig_axis), joint in zip(CHAIN_JOINTS, rig.joints, strict=True):
+        b = index[gname]
+        assert joint.name == jname and joint.bone == b
+        expected = np.array(rig_axis if isinstance(rig_axis, list) else
+                            {"tangent": [1, 0, 0], "normal": [0, 1, 0], "binormal": [0, 0, 1]}[rig_axis], float)
+        np.testing.assert_array_equal(joint.axis, expected)  # exact: a relabelling
+        np.testing.assert_allclose(rest[b, :3, :3] @ joint.axis, world[b, :3, :3] @ local_axis, atol=1e-12)
+
+    text = result.rig_path.read_text()
+    assert ("#   hips: tangent +y, normal +z, binormal +x (toward spine; 1 of its 2 children on a local axis)"
+            in text)
+    assert "#   tail: tangent -z, normal +x, binormal -y (toward tail_tip)" in text
+    assert "#   hand_L: tangent +y, normal +z, binormal +x (a leaf: as its parent forearm_L)" in text
+    assert "# waist: axis x of servos.yaml (in spine's glTF frame) is the bone frame's binormal" in text
+    assert "# nod: axis [0, 0, -1] of servos.yaml (in neck's glTF frame) is the bone frame's [0.0, -1.0, 0.0]" in text
+    assert "# turn: axis" not in text  # tangent, normal, binormal: the bone frame's own words
+
+
+def test_blender_capsules_run_from_joint_to_child(tmp_path):
+    """MuJoCo's capsule of each bone runs from the bone's joint to its child joint, at rest and posed:
+    its ends geom_xpos ± half-length along the geom's z (geom_xmat) after mj_forward, against the glTF
+    hierarchy walked here with the mapped joints turned about their mapped (glTF-local) axes."""
+    mujoco = pytest.importorskip("mujoco")
+    from sim.model import build_model
+
+    rig = load_rig(_chain_import(tmp_path).rig_path)
+    model = build_model(rig)
+    data = mujoco.MjData(model)
+    index = {n: i for i, n in enumerate(CHAIN_NAMES)}
+    for angles in ({}, {"turn": 0.3, "waist": -0.4, "nod": 0.5, "elbow": 0.6, "wag": -0.7}):
+        data.qpos[:] = 0.0
+        for name, angle in angles.items():
+            data.qpos[model.joint(name).qposadr[0]] = angle
+        mujoco.mj_forward(model, data)
+        world = _chain_world({gname: (axis, angles[jname]) for gname, jname, _, axis, _ in CHAIN_JOINTS
+                              if jname in angles})
+        for bone, child in CHAIN_TIPS.items():
+            geom = model.geom(bone).id
+            half = model.geom_size[geom, 1]
+            z = data.geom_xmat[geom].reshape(3, 3)[:, 2]
+            assert 2 * half == pytest.approx(np.linalg.norm(world[index[child], :3, 3] - world[index[bone], :3, 3]))
+            np.testing.assert_allclose(data.geom_xpos[geom] - half * z, world[index[bone], :3, 3], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(data.geom_xpos[geom] + half * z, world[index[child], :3, 3], rtol=0, atol=1e-9)
+
+
+def test_bone_far_off_every_axis_is_warned(tmp_path):
+    """A child 31 deg off its parent joint's nearest local axis: the bone's segment misses it; said once."""
+    POSES["askew"] = dict(POSES["exact"], child_t=[1.0, 0.6, 0.0])
+    try:
+        result, _ = _import(tmp_path, pose="askew")
+        world = R_UP @ _world(0.0, "askew")
+    finally:
+        del POSES["askew"]
+    warning, = [w for w in result.warnings if "misses the child" in w]
+    assert "bones root (31 deg off arm)" in warning
+    rig = load_rig(result.rig_path)
+    assert rig.bones[0].length == pytest.approx(math.hypot(1.0, 0.6))  # still the distance to the child
+    np.testing.assert_allclose(rig.rest(), world, atol=1e-9)  # the root keeps its x: the frames are the file's
