@@ -46,6 +46,7 @@ write `ServoBank.set_state`.
 from __future__ import annotations
 
 import math
+import operator
 import struct
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -121,6 +122,19 @@ ANSWERED_AT_PING_AND_READ = frozenset({Instruction.PING, Instruction.READ, Instr
                                        Instruction.BULK_READ, Instruction.FAST_SYNC_READ,
                                        Instruction.FAST_BULK_READ})
 _GAIN = (0, 16383)
+# Enum members the per-servo paths use, looked up once: reading ``Item.X`` off the class costs
+# about 0.1 us on Python 3.11, and a 32-servo tick would make hundreds of such lookups.
+_TORQUE_ENABLE, _GOAL_POSITION, _OPERATING_MODE = Item.TORQUE_ENABLE, Item.GOAL_POSITION, Item.OPERATING_MODE
+_MIN_POSITION_LIMIT, _MAX_POSITION_LIMIT = Item.MIN_POSITION_LIMIT, Item.MAX_POSITION_LIMIT
+_PROFILE_VELOCITY, _PROFILE_ACCELERATION = Item.PROFILE_VELOCITY, Item.PROFILE_ACCELERATION
+_DRIVE_MODE, _HOMING_OFFSET, _TEMPERATURE_LIMIT = Item.DRIVE_MODE, Item.HOMING_OFFSET, Item.TEMPERATURE_LIMIT
+_PRESENT_POSITION = Item.PRESENT_POSITION
+_REALTIME_TICK, _HARDWARE_ERROR_STATUS = Item.REALTIME_TICK, Item.HARDWARE_ERROR_STATUS
+_STATUS_RETURN_LEVEL, _RETURN_DELAY_TIME = Item.STATUS_RETURN_LEVEL, Item.RETURN_DELAY_TIME
+_POSITION_MODE = int(OperatingMode.POSITION)
+_ANSWERS_READS = int(StatusReturnLevel.PING_AND_READ)
+_IN_POSITION = int(MovingStatus.IN_POSITION)
+_PROFILE_ONGOING = int(MovingStatus.PROFILE_ONGOING)
 _TIME_BASED = int(DriveMode.TIME_BASED_PROFILE)
 
 # Raw value ranges of writable items (e-manual "Range" column): a write outside is a DATA_RANGE
@@ -173,18 +187,24 @@ def value_range(model: str, item: Item) -> tuple[int, int] | None:
     return VALUE_RANGES.get(item)
 
 
+_value_range = lru_cache(maxsize=None)(value_range)
+_GOAL_LIMIT_ITEMS = {Item.GOAL_VELOCITY: Item.VELOCITY_LIMIT, Item.GOAL_CURRENT: Item.CURRENT_LIMIT,
+                     Item.GOAL_PWM: Item.PWM_LIMIT}
+
+
 def goal_limits(servo: EmulatedServo, item: Item) -> tuple[int, int] | None:
     """Raw (min, max) a goal item must lie in, from the servo's limit items; None: no limit.
 
     Outside is a DATA_LIMIT error (e-manual: Goal Position in position mode lies within
     Min/Max Position Limit; Goal Velocity, Goal Current, Goal PWM within their limits).
     """
-    if item is Item.GOAL_POSITION:
-        if servo.read(Item.OPERATING_MODE) == OperatingMode.POSITION:
-            return servo.read(Item.MIN_POSITION_LIMIT), servo.read(Item.MAX_POSITION_LIMIT)
+    if item is _GOAL_POSITION:
+        address, codec, order = servo._position_limit_items  # Operating Mode, Min and Max Position Limit
+        mode, lo, hi = order(codec.unpack_from(servo._table, address))
+        if mode == _POSITION_MODE:
+            return lo, hi
         return -EXTENDED_POSITION_LIMIT_TICKS, EXTENDED_POSITION_LIMIT_TICKS
-    limit_item = {Item.GOAL_VELOCITY: Item.VELOCITY_LIMIT, Item.GOAL_CURRENT: Item.CURRENT_LIMIT,
-                  Item.GOAL_PWM: Item.PWM_LIMIT}.get(item)
+    limit_item = _GOAL_LIMIT_ITEMS.get(item)
     if limit_item is None or limit_item not in servo.registers:
         return None
     limit = servo.read(limit_item)
@@ -284,6 +304,95 @@ def _codecs(model: str) -> dict[Item, tuple[int, struct.Struct]]:
             for item, reg in CONTROL_TABLES[model].items()}
 
 
+# What `EmulatedServo._publish` writes from the shaft state (Realtime Tick apart, written on every
+# publish), in the order of its values, and the table items it reads to do it.
+_PUBLISHED = (Item.MOVING, Item.MOVING_STATUS, Item.PRESENT_CURRENT, Item.PRESENT_LOAD, Item.PRESENT_VELOCITY,
+              Item.PRESENT_POSITION, Item.VELOCITY_TRAJECTORY, Item.POSITION_TRAJECTORY,
+              Item.PRESENT_INPUT_VOLTAGE, Item.PRESENT_TEMPERATURE)
+_PUBLISHED_ITEMS = frozenset(_PUBLISHED) | {Item.REALTIME_TICK}
+_PUBLISH_INPUTS = (Item.TORQUE_ENABLE, Item.GOAL_POSITION, Item.OPERATING_MODE, Item.PROFILE_VELOCITY,
+                   Item.PROFILE_ACCELERATION, Item.MOVING_THRESHOLD, Item.DRIVE_MODE)
+# What `EmulatedServo.limits` depends on, besides the time-based plan.
+_LIMIT_INPUTS = (Item.VELOCITY_LIMIT, Item.DRIVE_MODE, Item.PROFILE_VELOCITY, Item.PROFILE_ACCELERATION)
+# Items that decide who hears a packet (`ServoBank._listening`).
+_IDENTITY_ITEMS = frozenset({Item.ID, Item.BAUD_RATE, Item.PROTOCOL_TYPE})
+
+
+@lru_cache(maxsize=None)
+def _gather(model: str, items: tuple[Item, ...]) -> tuple[int, struct.Struct, Callable]:
+    """Read ``items`` of the model's table with one unpack: (address, codec, reorder), where
+    ``reorder(codec.unpack_from(table, address))`` are their values in ``items`` order."""
+    regs = CONTROL_TABLES[model]
+    by_address = sorted((regs[item].address, k) for k, item in enumerate(items))
+    fmt, at = "<", by_address[0][0]
+    for address, k in by_address:
+        reg = regs[items[k]]
+        fmt += (f"{address - at}x" if address > at else "") + _FORMATS[reg.size_bytes, reg.signed][1]
+        at = address + reg.size_bytes
+    unpacked = [k for _, k in by_address]
+    return by_address[0][0], struct.Struct(fmt), operator.itemgetter(*(unpacked.index(k) for k in range(len(items))))
+
+
+@lru_cache(maxsize=None)
+def _scatter(model: str, items: tuple[Item, ...]) -> tuple[tuple[int, struct.Struct, tuple[int, ...]], ...]:
+    """Write ``items`` (those the model has) in runs of adjacent items, one pack a run:
+    (address, codec, indices into ``items`` of the run's values). Bytes between runs are left alone."""
+    regs = CONTROL_TABLES[model]
+    runs: list[list] = []
+    for address, k in sorted((regs[item].address, k) for k, item in enumerate(items) if item in regs):
+        reg = regs[items[k]]
+        code = _FORMATS[reg.size_bytes, reg.signed][1]
+        if runs and runs[-1][3] == address:
+            runs[-1][1] += code
+            runs[-1][2].append(k)
+            runs[-1][3] = address + reg.size_bytes
+        else:
+            runs.append([address, "<" + code, [k], address + reg.size_bytes])
+    return tuple((address, struct.Struct(fmt), tuple(ks)) for address, fmt, ks, _ in runs)
+
+
+def _packers(runs) -> tuple[tuple[Callable, int, Callable], ...]:
+    """`_scatter` runs as (pack_into, address, values -> the run's values as a tuple)."""
+    return tuple((codec.pack_into, address,
+                  operator.itemgetter(*ks) if len(ks) > 1 else (lambda values, k=ks[0]: (values[k],)))
+                 for address, codec, ks in runs)
+
+
+@lru_cache(maxsize=4096)  # bounded: line noise can ask for any range
+def _write_plan(model: str, address: int, length: int) -> tuple[tuple, tuple[str, StatusError] | None]:
+    """What a write of ``length`` bytes at ``address`` covers, worked out once per model and range:
+    ((slot, offset in the data, size, signed) per item, in order), and the (message, error) of the
+    first structural refusal (past the end, a gap, part of an item), None if there is none."""
+    owner, _ = _layout(model)
+    end = address + length
+    if not length:
+        return (), ("write of no bytes", StatusError.DATA_LENGTH)
+    if end > len(owner):
+        return (), (f"write of {address}..{end - 1} runs past the end of the {model} table", StatusError.ACCESS)
+    covered = []
+    a = address
+    while a < end:
+        slot = owner[a]
+        if slot is None:
+            return (), (f"address {a} of the {model} table holds no item", StatusError.ACCESS)
+        reg = slot.register
+        if slot.start != a or slot.start + reg.size_bytes > end:
+            return (), (f"write of {address}..{end - 1} covers part of "
+                        f"{slot.item.value if slot.item else 'an indirect item'} "
+                        f"({slot.start}..{slot.start + reg.size_bytes - 1})", StatusError.DATA_LENGTH)
+        covered.append((slot, a - address, reg.size_bytes, reg.signed))
+        a += reg.size_bytes
+    return tuple(covered), None
+
+
+_identity_epoch = 0  # bumped whenever any servo's ID, baud rate, protocol or connection may have changed
+
+
+def _identity_changed() -> None:
+    global _identity_epoch
+    _identity_epoch += 1
+
+
 def _velocity_unit_ticks_s(model: ServoModel) -> float:
     return VELOCITY_UNIT_RPM * model.resolution_ticks / 60.0
 
@@ -334,7 +443,12 @@ class EmulatedServo:
     ``read(item)`` / ``write(item, value)`` reach the table directly, as a test or a person
     with a debugger would: no access, lock, range or limit checks (but the same side effects
     a bus write has). ``read_bytes`` / ``write_bytes`` are what instructions use and raise
-    `Refused` with the status error a servo answers.
+    `Refused` with the status error a servo answers. ``control`` is the table itself; change
+    it through these, not in place.
+
+    Present values (Present Position, Velocity, Current, Moving, ...) are derived from the shaft
+    state when the table is next looked at, not at every motion step or write: a bank of servos
+    moving every millisecond costs a float update each until the host reads them.
     """
 
     def __init__(self, id: int, model: str, *, position_ticks: float | None = None):
@@ -348,8 +462,23 @@ class EmulatedServo:
         self._owner, self._indirect_defaults = _layout(model)
         self._codecs = _codecs(model)
         self._published: tuple | None = None
-        self.control = bytearray(len(self._owner))
-        self.connected = True  # False: unplugged, hears and says nothing
+        self._stale = False  # the shaft state changed since the present values were written
+        self._limits_memo: tuple[tuple, tuple[float, float]] | None = None  # (what they depend on, limits)
+        self._limit_inputs_at, self._limit_inputs, _ = _gather(model, _LIMIT_INPUTS)
+        self._tick = self._codecs.get(Item.REALTIME_TICK)
+        self._velocity_unit = _velocity_unit_ticks_s(self.model)
+        self._inputs_at, self._inputs, self._inputs_order = _gather(model, _PUBLISH_INPUTS)
+        self._present_runs = _scatter(model, _PUBLISHED)
+        self._present_packers = _packers(self._present_runs)
+        self._motion_items = _gather(model, (_TORQUE_ENABLE, _GOAL_POSITION, _OPERATING_MODE))
+        self._reply_items = _gather(model, (_STATUS_RETURN_LEVEL, _HARDWARE_ERROR_STATUS))
+        position = self.registers[_PRESENT_POSITION]
+        self._present_position = (position.address, position.address + position.size_bytes,
+                                  self._codecs[_PRESENT_POSITION][1])
+        self._position_limit_items = _gather(model, (_OPERATING_MODE, _MIN_POSITION_LIMIT, _MAX_POSITION_LIMIT))
+        self._table = bytearray(len(self._owner))
+        self._connected = True
+        _identity_changed()
         self.position_ticks = float(position_ticks if position_ticks is not None
                                     else self.model.resolution_ticks // 2)
         self.velocity_ticks_s = 0.0
@@ -369,8 +498,25 @@ class EmulatedServo:
 
     # --- direct table access --------------------------------------------------------------------
     @property
+    def control(self) -> bytearray:
+        """The control table (the model's layout), present values up to date."""
+        if self._stale:
+            self._materialise()
+        return self._table
+
+    @property
+    def connected(self) -> bool:
+        """False: unplugged, hears and says nothing."""
+        return self._connected
+
+    @connected.setter
+    def connected(self, value: bool) -> None:
+        self._connected = bool(value)
+        _identity_changed()
+
+    @property
     def id(self) -> int:
-        return self.control[self.registers[Item.ID].address]
+        return self._table[self.registers[Item.ID].address]
 
     def register(self, item: Item) -> Register:
         try:
@@ -380,21 +526,25 @@ class EmulatedServo:
 
     def read(self, item: Item) -> int:
         """The raw value of ``item`` (signed items decoded)."""
-        if item is Item.REALTIME_TICK:
+        if self._stale and item in _PUBLISHED_ITEMS:
+            self._materialise()
+        if item is _REALTIME_TICK:
             self._put(item, int(self._tick_ms))
         try:
             address, codec = self._codecs[item]
         except KeyError:
             self.register(item)
             raise
-        return codec.unpack_from(self.control, address)[0]
+        return codec.unpack_from(self._table, address)[0]
 
     def write(self, item: Item, value: int) -> None:
         """Set ``item`` directly (no checks but that the value fits its size), with side effects."""
         reg = self.register(item)
         data = _encode(reg, int(value), item)
+        if self._stale:  # a present value written by hand overrides the one pending
+            self._materialise()
         old = {item: self.read(item)}
-        self.control[reg.address: reg.address + reg.size_bytes] = data
+        self._table[reg.address: reg.address + reg.size_bytes] = data
         self._after_write(old)
 
     def _put(self, item: Item, value: int) -> None:
@@ -404,15 +554,17 @@ class EmulatedServo:
             return
         address, codec = entry
         lo, hi = _BOUNDS[codec.format]
-        codec.pack_into(self.control, address, min(max(int(value), lo), hi))
+        codec.pack_into(self._table, address, min(max(int(value), lo), hi))
+        if item in _IDENTITY_ITEMS:
+            _identity_changed()
 
     @property
     def torque_on(self) -> bool:
-        return bool(self.read(Item.TORQUE_ENABLE))
+        return bool(self.read(_TORQUE_ENABLE))
 
     @property
     def hardware_error(self) -> int:
-        return self.read(Item.HARDWARE_ERROR_STATUS)
+        return self.read(_HARDWARE_ERROR_STATUS)
 
     @property
     def baud_bps(self) -> int | None:
@@ -420,11 +572,11 @@ class EmulatedServo:
 
     @property
     def return_delay_s(self) -> float:
-        return self.read(Item.RETURN_DELAY_TIME) * RETURN_DELAY_UNIT_US * 1e-6
+        return self.read(_RETURN_DELAY_TIME) * RETURN_DELAY_UNIT_US * 1e-6
 
     @property
     def status_return_level(self) -> int:
-        return self.read(Item.STATUS_RETURN_LEVEL)
+        return self.read(_STATUS_RETURN_LEVEL)
 
     @property
     def registered(self) -> tuple[int, bytes] | None:
@@ -434,65 +586,73 @@ class EmulatedServo:
     # --- bus access (what instructions do) ------------------------------------------------------------
     def read_bytes(self, address: int, length: int) -> bytes:
         """Bytes ``address .. address + length - 1`` (gaps read 0); Refused(ACCESS) past the end."""
+        table = self._table
         if length < 1:
             raise Refused(f"read of {length} bytes", StatusError.DATA_LENGTH)
-        if address + length > len(self.control):
+        if address + length > len(table):
             raise Refused(f"read of {address}..{address + length - 1} runs past the end of the "
-                          f"{self.model_name} table ({len(self.control)} bytes)", StatusError.ACCESS)
-        self._put(Item.REALTIME_TICK, int(self._tick_ms))  # kept as a float; written when read
-        return bytes(self.control[address: address + length])
+                          f"{self.model_name} table ({len(table)} bytes)", StatusError.ACCESS)
+        if self._stale:
+            at, end, codec = self._present_position
+            if at <= address and address + length <= end:
+                self._put_present_position(at, codec)  # all a host's position read can see
+            else:
+                self._materialise()
+        if self._tick is not None:  # kept as a float in 0..32767.x; written when read
+            self._tick[1].pack_into(table, self._tick[0], int(self._tick_ms))
+        return bytes(table[address: address + length])
+
+    def _put_present_position(self, address: int, codec: struct.Struct) -> None:
+        # Present Position alone, which depends on nothing but the shaft; the other present
+        # values stay pending, and the next full `_materialise` writes every one again.
+        try:
+            codec.pack_into(self._table, address, round(self.position_ticks))
+        except struct.error:
+            codec.pack_into(self._table, address, _clamp(round(self.position_ticks), codec.format[1:]))
+        self._published = None
 
     def check_write(self, address: int, data: bytes) -> list[tuple[_Slot, int]]:
         """The (slot, new value) pairs a write would set; raises `Refused` as the servo would."""
-        end = address + len(data)
-        if not data:
-            raise Refused("write of no bytes", StatusError.DATA_LENGTH)
-        if end > len(self.control):
-            raise Refused(f"write of {address}..{end - 1} runs past the end of the {self.model_name} table",
-                          StatusError.ACCESS)
-        changes: list[tuple[_Slot, int]] = []
-        a = address
-        while a < end:
-            slot = self._owner[a]
-            if slot is None:
-                raise Refused(f"address {a} of the {self.model_name} table holds no item", StatusError.ACCESS)
-            reg = slot.register
-            if slot.start != a or slot.start + reg.size_bytes > end:
-                raise Refused(f"write of {address}..{end - 1} covers part of "
-                              f"{slot.item.value if slot.item else 'an indirect item'} "
-                              f"({slot.start}..{slot.start + reg.size_bytes - 1})", StatusError.DATA_LENGTH)
-            changes.append((slot, int.from_bytes(data[a - address: a - address + reg.size_bytes], "little",
-                                                  signed=reg.signed)))
-            a += reg.size_bytes
+        covered, refusal = _write_plan(self.model_name, address, len(data))
+        if refusal is not None:
+            raise Refused(*refusal)
+        changes = []
+        for slot, at, size, signed in covered:
+            value = int.from_bytes(data[at: at + size], "little", signed=signed)
+            changes.append((slot, value))
         for slot, value in changes:
             self._check_value(slot, value)
         return changes
 
     def _check_value(self, slot: _Slot, value: int) -> None:
         reg, item = slot.register, slot.item
-        name = item.value if item else f"address {slot.start}"
         if reg.access != "RW":
-            raise Refused(f"{name} is read-only", StatusError.ACCESS)
+            raise Refused(f"{item.value if item else f'address {slot.start}'} is read-only", StatusError.ACCESS)
         if reg.area == "EEPROM" and self.torque_on:
-            raise Refused(f"{name} is in EEPROM, which is locked while torque is on", StatusError.ACCESS)
+            raise Refused(f"{item.value if item else f'address {slot.start}'} is in EEPROM, which is locked "
+                          "while torque is on", StatusError.ACCESS)
         if item is None:
             return
-        if item is Item.OPERATING_MODE:
+        if item is _OPERATING_MODE:
             if value not in OPERATING_MODES[self.model_name]:
                 raise Refused(f"operating mode {value} is not one of the {self.model_name}'s", StatusError.DATA_RANGE)
             return
-        bounds = value_range(self.model_name, item)
+        bounds = _value_range(self.model_name, item)
         if bounds is not None and not bounds[0] <= value <= bounds[1]:
-            raise Refused(f"{name} {value} is outside {bounds[0]}..{bounds[1]}", StatusError.DATA_RANGE)
+            raise Refused(f"{item.value} {value} is outside {bounds[0]}..{bounds[1]}", StatusError.DATA_RANGE)
         limits = goal_limits(self, item)
         if limits is not None and not limits[0] <= value <= limits[1]:
-            raise Refused(f"{name} {value} is outside its limits {limits[0]}..{limits[1]}", StatusError.DATA_LIMIT)
+            raise Refused(f"{item.value} {value} is outside its limits {limits[0]}..{limits[1]}",
+                          StatusError.DATA_LIMIT)
 
     def write_bytes(self, address: int, data: bytes) -> None:
         """Write as a Write instruction does: all checked first, then applied."""
         changes = self.check_write(address, bytes(data))
-        old = {slot.item: self.read(slot.item) for slot, _ in changes if slot.item is not None}
-        self.control[address: address + len(data)] = data
+        old = {}
+        for slot, _ in changes:
+            if slot.item is not None:
+                old[slot.item] = self.read(slot.item)
+        self._table[address: address + len(data)] = data
         self._after_write(old)
 
     def register_write(self, address: int, data: bytes) -> None:
@@ -512,30 +672,32 @@ class EmulatedServo:
 
     def _after_write(self, old: Mapping[Item, int]) -> None:
         # Side effects of items just written; old : their values before.
-        if Item.HOMING_OFFSET in old:
-            self.position_ticks += self.read(Item.HOMING_OFFSET) - old[Item.HOMING_OFFSET]
-        if Item.PRESENT_POSITION in old:
-            self.position_ticks = float(self.read(Item.PRESENT_POSITION))
-        if Item.TORQUE_ENABLE in old:
-            on = self.read(Item.TORQUE_ENABLE)
+        if _HOMING_OFFSET in old:
+            self.position_ticks += self.read(_HOMING_OFFSET) - old[_HOMING_OFFSET]
+        if _PRESENT_POSITION in old:
+            self.position_ticks = float(self.read(_PRESENT_POSITION))
+        if _TORQUE_ENABLE in old:
+            on = self.read(_TORQUE_ENABLE)
             if on and self._shutdown:
-                self._put(Item.TORQUE_ENABLE, 0)  # shut down by a hardware error: only a reboot helps
-            elif on and not old[Item.TORQUE_ENABLE]:
-                self._put(Item.GOAL_POSITION, round(self.position_ticks))
+                self._put(_TORQUE_ENABLE, 0)  # shut down by a hardware error: only a reboot helps
+            elif on and not old[_TORQUE_ENABLE]:
+                self._put(_GOAL_POSITION, round(self.position_ticks))
                 self._plan = None
-            if not self.read(Item.TORQUE_ENABLE):
+            if not self.read(_TORQUE_ENABLE):
                 self.velocity_ticks_s = 0.0
-        if Item.GOAL_POSITION in old or Item.PROFILE_VELOCITY in old or Item.PROFILE_ACCELERATION in old:
+        if _GOAL_POSITION in old or _PROFILE_VELOCITY in old or _PROFILE_ACCELERATION in old:
             self._plan_time_based()
-        if Item.TEMPERATURE_LIMIT in old:
+        if _TEMPERATURE_LIMIT in old:
             self._check_temperature()
+        if not _IDENTITY_ITEMS.isdisjoint(old):
+            _identity_changed()
         self._publish()
 
     def _plan_time_based(self) -> None:
         # Drive Mode bit 2: Profile Velocity is the move's time and Profile Acceleration its
         # acceleration time, both in ms; turn them into a speed and an acceleration for this goal.
         self._plan = None
-        if not self.read(Item.DRIVE_MODE) & _TIME_BASED:
+        if not self.read(_DRIVE_MODE) & _TIME_BASED:
             return
         total_s = self.read(Item.PROFILE_VELOCITY) / 1000.0
         accel_s = min(self.read(Item.PROFILE_ACCELERATION) / 1000.0, total_s / 2.0)
@@ -548,6 +710,15 @@ class EmulatedServo:
     # --- what the motor is asked to do -------------------------------------------------------------
     def limits(self) -> tuple[float, float]:
         """(max velocity ticks/s, max acceleration ticks/s^2) of the present profile (math.inf: none)."""
+        key = (self._limit_inputs.unpack_from(self._table, self._limit_inputs_at), self._plan)
+        memo = self._limits_memo
+        if memo is not None and memo[0] == key:
+            return memo[1]  # nothing they depend on changed
+        limits = self._limits()
+        self._limits_memo = (key, limits)
+        return limits
+
+    def _limits(self) -> tuple[float, float]:
         no_load = self.model.no_load_speed_rpm * self.model.resolution_ticks / 60.0
         cap = no_load
         if self.read(Item.VELOCITY_LIMIT) > 0:
@@ -619,7 +790,7 @@ class EmulatedServo:
                 self._put(item, defaults[item])
         for a, slot in enumerate(self._owner):
             if slot is not None and slot.item is None and slot.register.area == "RAM":
-                self.control[a] = 0
+                self._table[a] = 0
         self._put(Item.GOAL_POSITION, round(self.position_ticks))
         self._put(Item.GOAL_PWM, self.read(Item.PWM_LIMIT))
         if Item.CURRENT_LIMIT in self.registers:
@@ -644,7 +815,7 @@ class EmulatedServo:
             if reg.area == "EEPROM" and item in defaults and item not in keep:
                 self._put(item, defaults[item])
         for address, value in self._indirect_defaults.items():
-            self.control[address: address + 2] = value.to_bytes(2, "little")
+            self._table[address: address + 2] = value.to_bytes(2, "little")
         for item, value in kept.items():
             self._put(item, value)
         self._put(Item.MODEL_NUMBER, self.model.model_number)
@@ -673,7 +844,8 @@ class EmulatedServo:
         if self._backup is None:
             raise Refused("restore without a stored backup", StatusError.RESULT_FAIL)
         for a in eeprom:
-            self.control[a] = self._backup[a]
+            self._table[a] = self._backup[a]
+        _identity_changed()
         self._publish()
 
     # --- time ---------------------------------------------------------------------------------------------
@@ -683,22 +855,21 @@ class EmulatedServo:
 
     def step_profile(self, dt_s: float) -> None:
         """`ProfileMotion` for this servo: follow the goal (position modes) or Goal Velocity."""
-        read = self.read
-        if not read(Item.TORQUE_ENABLE):
+        on, goal, mode = self._motion_inputs()
+        if not on:
             if self.velocity_ticks_s:
                 self.velocity_ticks_s = 0.0
                 self._publish()
             return  # an idle servo costs next to nothing: a bank may hold dozens
-        mode = read(Item.OPERATING_MODE)
         if mode in POSITION_MODES:
-            if self.velocity_ticks_s == 0.0 and self.position_ticks == read(Item.GOAL_POSITION):
+            if self.velocity_ticks_s == 0.0 and self.position_ticks == goal:
                 return  # holding its goal
             v_max, a_max = self.limits()
             self.position_ticks, self.velocity_ticks_s = trapezoid_step(
-                self.position_ticks, self.velocity_ticks_s, float(self.read(Item.GOAL_POSITION)), v_max, a_max, dt_s)
+                self.position_ticks, self.velocity_ticks_s, float(goal), v_max, a_max, dt_s)
         elif mode == OperatingMode.VELOCITY:
             v_max, a_max = self.limits()
-            wanted = self.read(Item.GOAL_VELOCITY) * _velocity_unit_ticks_s(self.model)
+            wanted = self.read(Item.GOAL_VELOCITY) * self._velocity_unit
             wanted = min(max(wanted, -v_max), v_max)
             self.velocity_ticks_s = _velocity_step(self.velocity_ticks_s, wanted, a_max, dt_s)
             self.position_ticks += self.velocity_ticks_s * dt_s
@@ -706,49 +877,65 @@ class EmulatedServo:
             self.velocity_ticks_s = 0.0
         self._publish()
 
+    def _motion_inputs(self) -> tuple[int, int, int]:
+        """(Torque Enable, Goal Position, Operating Mode), read at once."""
+        address, codec, order = self._motion_items
+        return order(codec.unpack_from(self._table, address))
+
     def _publish(self) -> None:
+        # The shaft state (or an item the present values depend on) changed: the present
+        # values are rewritten when the table is next looked at (`_materialise`).
+        self._stale = True
+
+    def _materialise(self) -> None:
         # Present values and flags from the shaft state into the table (only the tick when
-        # nothing they depend on changed: a bank of idle servos steps cheaply).
-        self._put(Item.REALTIME_TICK, int(self._tick_ms))
-        read = self.read
-        key = (self.position_ticks, self.velocity_ticks_s, self.current, self.temperature_c, self.input_voltage_v,
-               read(Item.TORQUE_ENABLE), read(Item.GOAL_POSITION), read(Item.OPERATING_MODE),
-               read(Item.PROFILE_VELOCITY), read(Item.PROFILE_ACCELERATION), read(Item.MOVING_THRESHOLD),
-               read(Item.DRIVE_MODE), self._plan)
+        # nothing they depend on changed: a bank of idle servos answers cheaply).
+        self._stale = False
+        table = self._table
+        tick = self._tick
+        if tick is not None:
+            tick[1].pack_into(table, tick[0], int(self._tick_ms))
+        inputs = self._inputs.unpack_from(table, self._inputs_at)
+        position_ticks, velocity_ticks_s = self.position_ticks, self.velocity_ticks_s
+        key = (position_ticks, velocity_ticks_s, self.current, self.temperature_c, self.input_voltage_v,
+               inputs, self._plan)
         if key == self._published:
             return
         self._published = key
-        position = round(self.position_ticks)
-        velocity_raw = round(self.velocity_ticks_s / _velocity_unit_ticks_s(self.model))
-        self._put(Item.PRESENT_POSITION, position)
-        self._put(Item.POSITION_TRAJECTORY, position)
-        self._put(Item.PRESENT_VELOCITY, velocity_raw)
-        self._put(Item.VELOCITY_TRAJECTORY, velocity_raw)
-        self._put(Item.PRESENT_CURRENT, self.current)
-        self._put(Item.PRESENT_LOAD, self.current)
-        self._put(Item.PRESENT_TEMPERATURE, round(self.temperature_c))
-        self._put(Item.PRESENT_INPUT_VOLTAGE, round(self.input_voltage_v * 10))
-        on = self.torque_on
-        mode = self.read(Item.OPERATING_MODE)
-        arrived = abs(self.read(Item.GOAL_POSITION) - self.position_ticks) <= 0.5
-        moving = on and (abs(velocity_raw) > self.read(Item.MOVING_THRESHOLD)
-                         or (mode in POSITION_MODES and not arrived))
-        self._put(Item.MOVING, int(moving))
+        on, goal, mode, profile_velocity, profile_acceleration, moving_threshold, _ = self._inputs_order(inputs)
+        position = round(position_ticks)
+        velocity_raw = round(velocity_ticks_s / self._velocity_unit)
+        arrived = abs(goal - position_ticks) <= 0.5
+        position_mode = mode in POSITION_MODES
+        moving = bool(on) and (abs(velocity_raw) > moving_threshold or (position_mode and not arrived))
         status = 0
-        if on and mode in POSITION_MODES:
+        if on and position_mode:
             if arrived and not moving:
-                status |= MovingStatus.IN_POSITION
-            if not arrived:
-                status |= MovingStatus.PROFILE_ONGOING
-            finite_v = self.read(Item.PROFILE_VELOCITY) > 0
-            finite_a = self.read(Item.PROFILE_ACCELERATION) > 0
+                status = _IN_POSITION
+            elif not arrived:
+                status = _PROFILE_ONGOING
+            finite_v, finite_a = profile_velocity > 0, profile_acceleration > 0
             profile = 3 if finite_v and finite_a else 1 if finite_v else 2 if finite_a else 0
             status |= profile << MOVING_STATUS_PROFILE_SHIFT
-        self._put(Item.MOVING_STATUS, status)
+        current = int(self.current)
+        values = (int(moving), status, current, current, velocity_raw, position, velocity_raw, position,
+                  round(self.input_voltage_v * 10), round(self.temperature_c))  # in `_PUBLISHED` order
+        try:
+            for pack_into, address, run in self._present_packers:
+                pack_into(table, address, *run(values))
+        except struct.error:  # a value past what its register holds: clamped, as `_put` does
+            for address, codec, indices in self._present_runs:
+                codec.pack_into(table, address, *[_clamp(values[k], code)
+                                                  for k, code in zip(indices, codec.format[1:])])
 
     def alert(self) -> int:
         """ALERT_BIT when Hardware Error Status is not 0, else 0."""
         return ALERT_BIT if self.hardware_error else 0
+
+
+def _clamp(value: int, code: str) -> int:
+    lo, hi = _BOUNDS["<" + code]
+    return min(max(value, lo), hi)
 
 
 def _encode(reg: Register, value: int, item: Item) -> bytes:
@@ -798,6 +985,7 @@ class ServoBank:
         self.motion: Motion = motion if motion is not None else ProfileMotion()
         self.parser = PacketParser(inter_byte_timeout_s)
         self._faults: list[_Fault] = []
+        self._heard: tuple | None = None  # (key, listening, {id: servo}) of the last `_listening`
         self.packets = 0  # instruction packets handled
         self.rejected = 0  # frames the parser threw away
 
@@ -814,8 +1002,20 @@ class ServoBank:
         return sorted(s.id for s in self.servos)
 
     def _listening(self, baud_bps: int | None) -> list[EmulatedServo]:
-        return sorted((s for s in self.servos if s.connected and s.read(Item.PROTOCOL_TYPE) == 2
-                       and (baud_bps is None or s.baud_bps == baud_bps)), key=lambda s: s.id)
+        return self._hearing(baud_bps)[0]
+
+    def _hearing(self, baud_bps: int | None) -> tuple[list[EmulatedServo], dict[int, EmulatedServo]]:
+        # Who hears the host at its baud rate, lowest ID first, and them by ID. Worked out again
+        # only when a servo's ID, baud rate, protocol or connection may have changed.
+        key = (_identity_epoch, baud_bps, id(self.servos), len(self.servos))
+        heard = self._heard
+        if heard is not None and heard[0] == key:
+            return heard[1], heard[2]
+        listening = sorted((s for s in self.servos if s.connected and s.read(Item.PROTOCOL_TYPE) == 2
+                            and (baud_bps is None or s.baud_bps == baud_bps)), key=lambda s: s.id)
+        by_id = {s.id: s for s in listening}
+        self._heard = (key, listening, by_id)
+        return listening, by_id
 
     # --- motion hook ------------------------------------------------------------------------------------
     def step(self, dt_s: float) -> None:
@@ -924,9 +1124,9 @@ class ServoBank:
         if isinstance(packet, StatusPacket):
             return []  # another device's status: servos ignore it
         self.packets += 1
-        listening = self._listening(baud_bps)
+        listening, by_id = self._hearing(baud_bps)
         if packet.id == BROADCAST_ID:
-            return self._broadcast(packet, listening)
+            return self._broadcast(packet, listening, by_id)
         replies: list[Reply] = []
         for servo in listening:
             if servo.id == packet.id:
@@ -996,13 +1196,13 @@ class ServoBank:
         # Sync / bulk instructions are broadcast only; addressed to one servo they are undefined.
         raise Refused(f"instruction {instruction.name} sent to one servo", StatusError.INSTRUCTION)
 
-    def _broadcast(self, packet: InstructionPacket, listening: list[EmulatedServo]) -> list[Reply]:
+    def _broadcast(self, packet: InstructionPacket, listening: list[EmulatedServo],
+                   by_id: Mapping[int, EmulatedServo]) -> list[Reply]:
         instruction = packet.instruction
         try:
             args = protocol.parse_params(instruction, packet.params)
         except ParamError:
             return []  # nobody answers a broadcast
-        by_id = {s.id: s for s in listening}
         if instruction == Instruction.PING:
             # Every servo answers a broadcast ping, lowest ID first.
             return [r for s in listening for r in self._status(s, 0, self._execute(s, Instruction.PING, None))]
@@ -1069,8 +1269,16 @@ class ServoBank:
         present = []
         for id, address, length in requests:
             servo = by_id.get(id)
-            if servo is not None and self._answers(servo, Instruction.FAST_SYNC_READ):
-                error, data = self._read_for_reply(servo, address, length)
+            if servo is not None:
+                at, codec, order = servo._reply_items  # Status Return Level, Hardware Error Status: at once
+                level, hardware_error = order(codec.unpack_from(servo._table, at))
+            # `_answers(servo, FAST_SYNC_READ)`: a fast read is a read, answered from level 1 up.
+            if servo is not None and level >= _ANSWERS_READS:
+                alert = ALERT_BIT if hardware_error else 0  # `_read_for_reply`, inlined
+                try:
+                    error, data = alert, servo.read_bytes(address, length)
+                except Refused as exc:
+                    error, data = exc.error | alert, _error_padding(length)
                 present.append(True)
             else:
                 error, data = 0, bytes(length)

@@ -22,13 +22,24 @@ of it, and keeps the slave side open too, so the master never reads EIO while th
 closes and reopens the port. It ignores SIGINT (Ctrl-C is the parent's to handle) and
 exits when the pipe closes, so it cannot outlive its parent.
 
-Wire timing (``wire_timing=True``): a reply is visible to the host after the instruction's
-bytes (10 bits a byte at the host's baud rate), the servo's Return Delay Time, the reply's
-own bytes (each servo of a sync read after the one before), and ``latency_ms`` (the USB
-adapter's latency timer, once per reply; 0 by default, 16 on an unconfigured FTDI).
-Without it replies are written as soon as they exist (plus ``latency_ms``). The host's
-baud rate is read from the pseudo-terminal's termios: servos set to another rate do not
-hear, as on a real bus.
+Wire timing (``wire_timing=True``): the bus is one half-duplex wire, busy with one packet at
+a time. The host's bytes take the wire when they arrive or when it is next free (a Sync Write
+the host sent just before a read still holds it: 10 bits a byte at the host's baud rate); a
+reply follows the instruction's last byte after the servo's Return Delay Time, takes its own
+bytes' time (each servo of a sync read after the one before), and is visible to the host
+``latency_ms`` after its last byte (the USB adapter's latency timer, once per reply; 0 by
+default, 16 on an unconfigured FTDI). So a cycle of Sync Write + Fast Sync Read takes
+(write + read + reply bytes) x 10 / baud + latency, the limit ``tests/benchmarks/bench_bus.py``
+measures against. A delay fault holds its reply back without keeping the wire busy for the
+next instruction. Without wire timing replies are written as soon as they exist (plus
+``latency_ms``). The host's baud rate is read from the pseudo-terminal's termios: servos set
+to another rate do not hear, as on a real bus.
+
+The loop spends little time on its own: the servos' present values are worked out only when
+read (`sim.servo_emulator`), a motion step is put off while a reply is about to be due (its
+time is made up on the next step), and the last ``SPIN_S`` before a reply's due time is
+spent polling rather than in a timed sleep that would wake up late (only before the last reply
+of a Sync Read's train: the host is still reading the ones before).
 
 Start one with ``with VirtualBus({1: "XM430-W350"}) as bus:`` or
 ``VirtualBus.from_rig(rig)``; close it with the ``with`` block or `close` (never
@@ -58,6 +69,7 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from typing import Any
 
+from controller.dynamixel import protocol
 from controller.dynamixel.protocol import INTER_BYTE_TIMEOUT_S
 from controller.dynamixel.tables import Item
 
@@ -80,9 +92,16 @@ DEFAULT_STEP_S = 1e-3
 BITS_PER_BYTE = 10  # start bit, 8 data bits, stop bit
 START_TIMEOUT_S = 30.0  # a spawned interpreter on a loaded CI machine
 CALL_TIMEOUT_S = 10.0
-# Waking from a timed sleep is late by 50-100 us (timer slack, scheduling); the last SPIN_S before
-# a reply's due time is spent polling instead, so wire timing is not longer than asked.
-SPIN_S = 0.2e-3
+# Waking from a timed sleep is late by 15-30 us with the timer slack at 1 us (70-100 us at Linux's
+# default 50 us), more on a busy machine; the last SPIN_S before a reply's due time is spent
+# polling instead, so wire timing is not longer than asked.
+SPIN_S = 0.15e-3
+PR_SET_TIMERSLACK, TIMER_SLACK_NS = 29, 1000
+# A motion step (Python, all servos) is not started this close to a reply's due time, on top of
+# its own measured cost, so that it cannot make the reply late; it runs just after the reply.
+STEP_GUARD_S = 0.1e-3
+MAX_STEP_DEFER_S = 5e-3  # ... but a step never waits longer than this past its time
+MAX_STEP_COST_S = 1e-3  # a step that took longer was preempted, not slow: the guard does not grow past it
 CLOSE_TIMEOUT_S = 2.0
 EMULATOR_NICE = -10
 _MAX_PENDING_BYTES = 1 << 16  # replies nobody reads are dropped past this
@@ -128,6 +147,7 @@ def _child_main(fd: int) -> None:
         os.setpriority(os.PRIO_PROCESS, 0, EMULATOR_NICE)
     except OSError:
         pass
+    _tighten_timer_slack()
     conn = Connection(fd)
     code = 0
     try:
@@ -144,6 +164,17 @@ def _child_main(fd: int) -> None:
     os._exit(code)
 
 
+def _tighten_timer_slack() -> None:
+    """Linux: wake from timed sleeps within microseconds, not the default 50 us of slack (so the
+    spin before a reply is due can be short). Elsewhere, or where it fails, nothing changes."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, TIMER_SLACK_NS, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
 def _serve(conn, config: _Config) -> None:
     """Make the pseudo-terminal, report its path, serve until told to stop (or the parent is gone)."""
     master = slave = -1
@@ -155,6 +186,7 @@ def _serve(conn, config: _Config) -> None:
         bank = bank_from_models(config.models, config.positions_ticks, baud_bps=config.baud)
         if config.motion is not None:
             bank.motion = config.motion(bank)
+        protocol.warm_up()
         # The imports left ~40k objects for the cyclic collector; a full pass over them stalls the
         # loop ~10 ms (more on a busy machine). Freeze them: the loop's own garbage is acyclic.
         gc.collect()
@@ -190,6 +222,8 @@ class _Server:
         self.pending: list[_Pending] = []
         self.seq = 0
         self.last_rx_s = 0.0
+        self.wire_free_s = 0.0  # wire timing: when the last packet on the wire ends
+        self.step_cost_s = 0.0  # a motion step's recent cost (the largest, decaying)
         self.counters = {"bytes_in": 0, "bytes_out": 0, "replies": 0, "steps": 0, "dropped_bytes": 0,
                          "max_step_gap_s": 0.0, "late_s_total": 0.0}
 
@@ -206,11 +240,17 @@ class _Server:
                 now = time.monotonic()
                 deadline = next_step
                 if self.pending:
-                    deadline = min(deadline, self.pending[0].due_s)
+                    due = self.pending[0].due_s
+                    if due <= next_step or self._reply_due_soon(now, now - next_step):
+                        deadline = due  # the step waits for the reply
                 if self.bank.parser.pending:
                     deadline = min(deadline, self.last_rx_s + INTER_BYTE_TIMEOUT_S + 1e-4)
                 timeout = deadline - now
-                if self.pending and self.pending[0].due_s - now < SPIN_S:
+                if len(self.pending) > 1:
+                    # A train of replies (a Sync Read's, one per servo): sleep to each, a wake-up late at
+                    # most; the host reads on, and only the last, which it waits for, is polled for.
+                    timeout = min(timeout, self.pending[0].due_s - now)
+                elif self.pending and self.pending[0].due_s - now < SPIN_S:
                     timeout = 0.0  # a reply is due: poll, so it goes out on time rather than a wake-up late
                 elif self.pending:
                     timeout = min(timeout, self.pending[0].due_s - now - SPIN_S)
@@ -223,15 +263,23 @@ class _Server:
                 if self.bank.parser.pending and now - self.last_rx_s > INTER_BYTE_TIMEOUT_S:
                     self._schedule(self.bank.poll(now), now, 0)
                 self._flush(now)
-                if now >= next_step:
+                if now >= next_step and not self._reply_due_soon(now, now - next_step):
                     gap = now - last_step
                     self.counters["max_step_gap_s"] = max(self.counters["max_step_gap_s"], gap)
                     self.bank.step(gap)
                     self.counters["steps"] += 1
+                    cost = min(time.monotonic() - now, MAX_STEP_COST_S)  # a preemption is not the step's
+                    self.step_cost_s = max(cost, 0.9 * self.step_cost_s)
                     last_step = now
                     next_step = now + step_s
         finally:
             selector.close()
+
+    def _reply_due_soon(self, now: float, overdue_s: float) -> bool:
+        # Put the motion step off: a reply is due before the step would be done.
+        if not self.pending or overdue_s > MAX_STEP_DEFER_S:
+            return False
+        return self.pending[0].due_s - now < SPIN_S + STEP_GUARD_S + self.step_cost_s
 
     # --- the wire ---------------------------------------------------------------------------------------
     def _host_baud(self) -> int | None:
@@ -256,16 +304,22 @@ class _Server:
         self._flush(time.monotonic())
 
     def _schedule(self, replies, now: float, instruction_bytes: int, baud: int | None = None) -> None:
-        if not replies:
-            return
         config = self.config
         byte_s = BITS_PER_BYTE / (baud or config.baud)
-        cursor = now + (instruction_bytes * byte_s if config.wire_timing else 0.0)
+        if config.wire_timing:
+            # The bytes just read were sent when we saw them, or queue behind what is on the wire.
+            cursor = max(now, self.wire_free_s) + instruction_bytes * byte_s
+            self.wire_free_s = cursor
+        if not replies:
+            return
+        held = 0.0  # delay faults so far: they hold replies back, not the wire for what comes next
         for reply in replies:
             if config.wire_timing:
-                start = cursor + reply.return_delay_s + reply.extra_delay_s
+                start = cursor + reply.return_delay_s
+                held += reply.extra_delay_s
                 cursor = start + len(reply.data) * byte_s
-                due = cursor + config.latency_s
+                self.wire_free_s = cursor
+                due = cursor + held + config.latency_s
             else:
                 due = now + reply.extra_delay_s + config.latency_s
             self.seq += 1

@@ -93,6 +93,7 @@ __all__ = [
     "sync_read",
     "sync_write",
     "unstuff",
+    "warm_up",
     "write",
 ]
 
@@ -244,16 +245,56 @@ def _make_crc_table() -> tuple[int, ...]:
 
 
 _CRC_TABLE = _make_crc_table()
+_CRC_TABLE16: tuple[int, ...] | None = None  # built on first use, see `_crc_table16`
+
+
+def _crc_table16() -> tuple[int, ...]:
+    """CRC of every 16-bit word fed from state 0 (65536 entries, ~2 MB, built in ~10 ms on first use).
+
+    The register is 16 bits wide, so feeding a big-endian word ``w`` to state ``c`` gives
+    ``table16[c ^ w]``: `crc16` takes two bytes per Python step instead of one.
+    """
+    global _CRC_TABLE16
+    if _CRC_TABLE16 is None:
+        t = _CRC_TABLE
+        _CRC_TABLE16 = tuple(((t[h] << 8) & 0xFFFF) ^ t[(t[h] >> 8) ^ lo] for h in range(256) for lo in range(256))
+    return _CRC_TABLE16
+
+
+_WORDS: dict[int, struct.Struct] = {}  # n -> Struct of n big-endian words
+
+
+def warm_up() -> None:
+    """Build `crc16`'s word table now rather than on the first long packet (about 10 ms):
+    for a servo emulator, whose first reply should not be late."""
+    _crc_table16()
 
 
 def crc16(data: bytes, crc: int = 0) -> int:
     """CRC-16 of ``data`` as Protocol 2.0 computes it (update_crc in the e-manual).
 
     crc : running value to continue from (0 starts afresh); ``crc16(b, crc16(a)) == crc16(a + b)``.
+    data : bytes-like (or an iterable of byte values).
     """
-    table = _CRC_TABLE
-    for byte in data:
-        crc = ((crc << 8) ^ table[((crc >> 8) ^ byte) & 0xFF]) & 0xFFFF
+    n = len(data)
+    if n < 4:
+        table = _CRC_TABLE
+        for byte in data:
+            crc = ((crc << 8) ^ table[((crc >> 8) ^ byte) & 0xFF]) & 0xFFFF
+        return crc
+    words = _WORDS.get(n >> 1)
+    if words is None:
+        words = _WORDS.setdefault(n >> 1, struct.Struct(f">{n >> 1}H"))
+    try:
+        values = words.unpack_from(data)
+    except TypeError:  # a list of byte values
+        data = bytes(data)
+        values = words.unpack_from(data)
+    table16 = _CRC_TABLE16 or _crc_table16()
+    for word in values:
+        crc = table16[crc ^ word]
+    if n & 1:
+        crc = ((crc << 8) ^ _CRC_TABLE[((crc >> 8) ^ data[n - 1]) & 0xFF]) & 0xFFFF
     return crc
 
 
@@ -293,8 +334,11 @@ def unstuff(body: bytes) -> bytes:
 
 
 # --- Encoding ---------------------------------------------------------------------------------
+_U16 = struct.Struct("<H")
+
+
 def _u16(value: int) -> bytes:
-    return struct.pack("<H", value)
+    return _U16.pack(value)
 
 
 def _check_id(id: int, *, broadcast_ok: bool) -> None:
@@ -482,23 +526,28 @@ def encode_fast_read_status_blocks(replies: Sequence[FastReadReply | tuple[int, 
     last one is the packet's CRC (checked against the e-manual's example). No byte stuffing.
     ``b"".join(blocks)`` is the whole status packet.
     """
-    replies = [r if isinstance(r, FastReadReply) else FastReadReply(*r) for r in replies]
+    # The emulator answers every tick with this: plain tuples, and one crc16 call per block.
+    replies = [(r.id, r.error, r.data) if isinstance(r, FastReadReply) else tuple(r) for r in replies]
     if not replies:
         raise ValueError("a fast read status needs at least one reply")
-    _check_ids([r.id for r in replies])
-    length = 1 + sum(4 + len(r.data) for r in replies)  # INST + (ERR ID DATA CRC) per servo
+    _check_ids([r[0] for r in replies])
+    length = 1 + sum(4 + len(r[2]) for r in replies)  # INST + (ERR ID DATA CRC) per servo
     if length > MAX_LENGTH_FIELD:
         raise ValueError(f"fast read status too long: LEN {length} > {MAX_LENGTH_FIELD}; read fewer servos or bytes")
     blocks = []
     crc = 0
-    for k, reply in enumerate(replies):
-        if not 0 <= reply.error <= 0xFF:
-            raise ValueError(f"status error byte {reply.error} of servo {reply.id} is not a byte")
-        head = HEADER + bytes([BROADCAST_ID]) + _u16(length) + bytes([Instruction.STATUS]) if k == 0 else b""
-        block = head + bytes([reply.error, reply.id]) + bytes(reply.data)
+    pack_crc = _U16.pack
+    table16 = _CRC_TABLE16 or _crc_table16()
+    head = HEADER + bytes([BROADCAST_ID]) + _u16(length) + bytes([Instruction.STATUS])
+    for id, error, data in replies:
+        if not 0 <= error <= 0xFF:
+            raise ValueError(f"status error byte {error} of servo {id} is not a byte")
+        block = head + bytes((error, id)) + bytes(data)
+        head = b""
         crc = crc16(block, crc)
-        crc_bytes = _u16(crc)
-        crc = crc16(crc_bytes, crc)
+        crc_bytes = pack_crc(crc)
+        # The CRC's own two bytes (low first) enter the running CRC as one big-endian word.
+        crc = table16[crc ^ (((crc & 0xFF) << 8) | (crc >> 8))]
         blocks.append(block + crc_bytes)
     return blocks
 
@@ -816,10 +865,11 @@ def parse_sync_write(params: bytes) -> tuple[int, int, dict[int, bytes]]:
     rest = params[4:]
     _need(params, length > 0 and rest and len(rest) % (1 + length) == 0,
           f"sync write of {length}-byte items needs whole (id + {length} bytes) blocks")
-    step = 1 + length
-    ids = [rest[i] for i in range(0, len(rest), step)]
-    _unique_ids(ids)
-    return address, length, {rest[i]: bytes(rest[i + 1 : i + step]) for i in range(0, len(rest), step)}
+    blocks = list(struct.iter_unpack(f"<B{length}s", rest))  # [(id, data)], cut in C
+    data_by_id = dict(blocks)
+    if len(data_by_id) != len(blocks):
+        _unique_ids([id for id, _ in blocks])
+    return address, length, data_by_id
 
 
 def parse_bulk_read(params: bytes) -> list[tuple[int, int, int]]:

@@ -1,11 +1,20 @@
 """The dynamixel backend's control-cycle rate on the virtual bus with wire timing on, against the
-limit the bus itself sets (bytes per cycle at the baud rate, plus the USB latency per reply), and
-the CPU the host process uses doing it (the SDK's busy-wait would make that 100 %)."""
+limit the bus itself sets, and the CPU the host process uses doing it (the SDK's busy-wait would
+make that 100 %) and the emulator process uses serving it.
+
+The limit: a cycle is one Sync Write of the goals (no reply) and one Fast Sync Read of the present
+positions, back to back on one half-duplex wire, 10 bits a byte, plus the USB latency once (the
+read's reply; the write has none to wait for). Return Delay Time is 0, as the backend sets it.
+The virtual bus models exactly that (`sim.virtual_bus`), so a host that took no time at all would
+reach 100 %; what is missing is the host's own time per cycle (the SDK and the backend in Python)
+and the emulator's lateness, both printed. Each figure is the median of `REPEATS` runs.
+"""
 
 from __future__ import annotations
 
 import os
 import resource
+import statistics
 import time
 
 import numpy as np
@@ -13,9 +22,11 @@ import numpy as np
 from controller.dynamixel import protocol
 from controller.dynamixel.bus import SLOW_ITEMS, DynamixelBackend
 from kinematics import rig_from_dict
-from sim.virtual_bus import VirtualBus
+from sim.virtual_bus import BITS_PER_BYTE, VirtualBus
 
-RUN_S = 3.0
+RUN_S = 2.0
+REPEATS = 3
+LATENCY_S = 1e-3
 POSITION = (132, 4)  # Present Position
 GOAL = (116, 4)
 
@@ -31,14 +42,20 @@ def _rig(n_servos: int, baud: int):
 
 
 def bus_limit_s(n: int, baud: int, latency_s: float, slow_item_bytes: float) -> tuple[float, float]:
-    """Seconds per cycle the wire allows: (positions only, positions + the rotating slow read)."""
+    """Seconds per cycle the wire allows: (positions only, positions + the rotating slow read).
+
+    Sync Write: header 4 + ID + LEN 2 + INST + address 2 + length 2 + n x (ID + 4) + CRC 2;
+    Fast Sync Read: 14 + n; its reply, one status packet: 8 + n x (ERR + ID + 4 + CRC 2).
+    """
     ids = list(range(1, n + 1))
     write = len(protocol.sync_write(*GOAL, {i: bytes(4) for i in ids}))
     read = len(protocol.fast_sync_read(*POSITION, ids))
     status = len(protocol.encode_fast_sync_read_status([(i, 0, bytes(4)) for i in ids]))
-    byte_s = 10.0 / baud
+    assert (write, read, status) == (14 + 5 * n, 14 + n, 8 + 8 * n)
+    byte_s = BITS_PER_BYTE / baud
     fast = (write + read + status) * byte_s + latency_s
-    # The slow item is a plain Sync Read: each servo answers with its own status packet.
+    # The slow item is a plain Sync Read: each servo answers with its own status packet (11 + data
+    # bytes), one after the other; the last one's latency is the one the host waits for.
     slow = (len(protocol.sync_read(0, 2, ids)) + n * (11 + slow_item_bytes)) * byte_s + latency_s
     return fast, fast + slow
 
@@ -51,9 +68,10 @@ def _cpu_s(pid: int | None = None) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _measure(n: int, baud: int, latency_ms: float, slow: bool, step_s: float) -> tuple[float, float, float]:
+def _measure(n: int, baud: int, latency_s: float, slow: bool, step_s: float) -> tuple[float, float, float, float]:
+    """(cycles/s, host CPU fraction, emulator CPU fraction, mean reply lateness in s) of one run."""
     rig = _rig(n, baud)
-    with VirtualBus.from_rig(rig, wire_timing=True, latency_ms=latency_ms, step_s=step_s) as bus:
+    with VirtualBus.from_rig(rig, wire_timing=True, latency_ms=latency_s * 1e3, step_s=step_s) as bus:
         backend = DynamixelBackend(rig, port=bus.port)
         backend.open()
         try:
@@ -62,7 +80,8 @@ def _measure(n: int, baud: int, latency_ms: float, slow: bool, step_s: float) ->
             for _ in range(20):  # warm up
                 backend.write_goals(goals)
                 read()
-            cycles, cpu0, emu0 = 0, _cpu_s(), _cpu_s(bus._process.pid)
+            stats0 = bus.stats()
+            cycles, cpu0, emu0 = 0, _cpu_s(), _cpu_s(bus.pid)
             start = time.perf_counter()
             while time.perf_counter() - start < RUN_S:
                 goals = np.full(n, 0.2 * np.sin(cycles * 0.01))
@@ -70,10 +89,12 @@ def _measure(n: int, baud: int, latency_ms: float, slow: bool, step_s: float) ->
                 read()
                 cycles += 1
             wall = time.perf_counter() - start
-            cpu, emu = _cpu_s() - cpu0, _cpu_s(bus._process.pid) - emu0
+            cpu, emu = _cpu_s() - cpu0, _cpu_s(bus.pid) - emu0
+            stats1 = bus.stats()
         finally:
             backend.close()
-    return cycles / wall, cpu / wall, emu / wall
+    replies = max(stats1["replies"] - stats0["replies"], 1)
+    return cycles / wall, cpu / wall, emu / wall, (stats1["late_s_total"] - stats0["late_s_total"]) / replies
 
 
 def run() -> list[tuple[str, str]]:
@@ -81,13 +102,16 @@ def run() -> list[tuple[str, str]]:
     slow_bytes = float(np.mean([2 if "current" in i or "voltage" in i else 4 if "velocity" in i else 1
                                 for i in SLOW_ITEMS]))
     for n, baud in ((16, 1_000_000), (32, 4_000_000)):
-        fast_s, full_s = bus_limit_s(n, baud, 1e-3, slow_bytes)
+        fast_s, full_s = bus_limit_s(n, baud, LATENCY_S, slow_bytes)
         for slow, limit_s, what in ((False, fast_s, "goals + positions"), (True, full_s, "+ rotating slow item")):
             # Servo motion stepped every 1 ms (the emulator's default) and every 10 ms: the emulator is
-            # Python, and with all servos moving its own CPU, not the host's, can set the pace.
+            # Python, and with all servos moving its own CPU, not the host's, could set the pace.
             for step_s in (1e-3, 10e-3):
-                rate, cpu, emu = _measure(n, baud, 1.0, slow, step_s)
+                runs = [_measure(n, baud, LATENCY_S, slow, step_s) for _ in range(REPEATS)]
+                rate, cpu, emu, late_s = (statistics.median(column) for column in zip(*runs))
+                host_ms = cpu / rate * 1e3
                 rows.append((f"{n} servos @ {baud / 1e6:g} Mbit/s, {what}, motion step {step_s * 1e3:g} ms",
                              f"{rate:4.0f} Hz of a {1 / limit_s:4.0f} Hz bus limit ({rate * limit_s:.0%}); "
-                             f"host CPU {cpu:.0%}, emulator {emu:.0%}"))
+                             f"host CPU {cpu:.0%} ({host_ms:.2f} ms a cycle), emulator {emu:.0%}, "
+                             f"replies late {late_s * 1e6:.0f} us"))
     return rows

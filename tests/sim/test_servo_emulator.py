@@ -667,3 +667,156 @@ def test_servos_at_another_baud_rate_do_not_hear():
     assert [status(r).id for r in bank.receive(p.ping(BROADCAST_ID), baud_bps=57_600)] == [2]
     with pytest.raises(ValueError, match="cannot run at"):
         bank_from_models({1: "XL330-M288"}, baud_bps=4_500_000)
+
+
+# --- the emulator's shortcuts give the answers working everything out afresh would -------------------------
+def _fresh_view(servo: EmulatedServo) -> tuple[bytes, tuple[float, float]]:
+    """The table (Realtime Tick apart: it is written when read) and the profile limits, every cache forgotten."""
+    servo._published, servo._stale, servo._limits_memo = None, True, None
+    return _without_tick(servo), servo.limits()
+
+
+def _without_tick(servo: EmulatedServo) -> bytes:
+    table = bytearray(servo.control)
+    tick = XM_TABLE[Item.REALTIME_TICK]
+    table[tick.address: tick.address + tick.size_bytes] = bytes(tick.size_bytes)
+    return bytes(table)
+
+
+_OPERATIONS = st.lists(st.tuples(st.sampled_from(
+    ["torque", "goal", "profile_velocity", "profile_acceleration", "drive_mode", "operating_mode", "step", "hand",
+     "state", "hardware_error", "reboot", "heat", "homing_offset", "velocity_limit", "read", "read_position"]),
+    st.integers(0, 4095)), max_size=40)
+
+
+def test_each_thing_the_present_values_and_limits_depend_on_is_seen():
+    bank = ServoBank({1: XM})
+    servo = bank.servo(1)
+
+    def check(what):
+        cached = (_without_tick(servo), servo.limits())
+        assert cached == _fresh_view(servo), what
+
+    def write(item, value):
+        reg = XM_TABLE[item]
+        status_ = one(bank, p.write(1, reg.address, value.to_bytes(reg.size_bytes, "little", signed=reg.signed)))
+        assert status_.error == 0, (item, value)
+        check(item)
+
+    check("start")
+    write(Item.PROFILE_VELOCITY, 50)
+    write(Item.PROFILE_ACCELERATION, 20)
+    write(Item.VELOCITY_LIMIT, 40)
+    write(Item.MOVING_THRESHOLD, 3)
+    write(Item.DRIVE_MODE, 4)  # time-based profile
+    write(Item.DRIVE_MODE, 0)
+    write(Item.OPERATING_MODE, 4)
+    write(Item.TORQUE_ENABLE, 1)
+    write(Item.GOAL_POSITION, 3000)
+    for what, change in [("position", lambda: servo.set_state(2100.0)),
+                         ("velocity", lambda: servo.set_state(2100.0, 55.0)),
+                         ("current", lambda: servo.set_state(2100.0, 55.0, 40)),
+                         ("heat", lambda: servo.heat(45.0)),
+                         ("voltage", lambda: (setattr(servo, "input_voltage_v", 11.1),
+                                              servo.set_state(2100.0, 55.0, 40))),
+                         ("step", lambda: bank.step(0.01))]:
+        change()
+        check(what)
+    # A read of Present Position alone writes just that; the rest follows on the next full look,
+    # even when the shaft is back where it was at the last one.
+    servo.set_state(2100.0)
+    check("there")
+    servo.set_state(2500.0)
+    bank.receive(p.fast_sync_read(XM_TABLE[Item.PRESENT_POSITION].address, 4, [1]))
+    servo.set_state(2100.0)
+    check("and back")
+    write(Item.TORQUE_ENABLE, 0)
+    write(Item.DRIVE_MODE, 4)
+    write(Item.TORQUE_ENABLE, 1)
+    write(Item.GOAL_POSITION, 1000)  # a time-based plan for this goal
+    write(Item.PROFILE_VELOCITY, 500)
+
+
+@settings(max_examples=150, derandomize=True, deadline=None)
+@given(_OPERATIONS)
+def test_cached_present_values_and_limits_equal_a_fresh_computation(operations):
+    bank = ServoBank({1: XM})
+    servo = bank.servo(1)
+    writes = {"torque": (Item.TORQUE_ENABLE, lambda v: v % 2), "goal": (Item.GOAL_POSITION, lambda v: v),
+              "profile_velocity": (Item.PROFILE_VELOCITY, lambda v: v % 300),
+              "profile_acceleration": (Item.PROFILE_ACCELERATION, lambda v: v % 50),
+              "drive_mode": (Item.DRIVE_MODE, lambda v: 4 * (v % 2)),
+              "operating_mode": (Item.OPERATING_MODE, lambda v: (1, 3, 4)[v % 3]),
+              "homing_offset": (Item.HOMING_OFFSET, lambda v: v - 2048),
+              "velocity_limit": (Item.VELOCITY_LIMIT, lambda v: v % 1024)}
+    for name, value in operations:
+        if name in writes:
+            item, raw = writes[name]
+            reg = XM_TABLE[item]
+            bank.receive(p.write(1, reg.address, raw(value).to_bytes(reg.size_bytes, "little", signed=reg.signed)))
+        elif name == "step":
+            bank.step((value % 20) * 1e-3)
+        elif name == "hand":
+            bank.set_present_position_ticks(1, value)
+        elif name == "state":
+            servo.set_state(value + 0.25, value - 2000.0, value % 300)
+        elif name == "hardware_error":
+            servo.raise_hardware_error(HardwareError.OVERLOAD if value % 2 else HardwareError.INPUT_VOLTAGE)
+        elif name == "reboot":
+            bank.receive(p.reboot(1))
+        elif name == "heat":
+            servo.heat(20 + value % 70)
+        elif name == "read_position":  # what the backend reads each tick: Present Position alone
+            (reply,) = bank.receive(p.fast_sync_read(XM_TABLE[Item.PRESENT_POSITION].address, 4, [1]))
+            (block,) = p.decode_fast_sync_read_status(reply.data, 4)
+            assert struct.unpack("<i", block.data)[0] == round(servo.position_ticks)
+        else:
+            bank.receive(p.fast_sync_read(XM_TABLE[Item.PRESENT_POSITION].address, 30, [1]))
+        cached = (_without_tick(servo), servo.limits())
+        assert cached == _fresh_view(servo), name
+
+
+def test_who_hears_follows_id_baud_protocol_and_the_plug():
+    bank = bank_from_models({1: XM, 2: XM, 3: XM}, baud_bps=1_000_000)
+
+    def heard(baud: int = 1_000_000) -> list[int]:
+        return [status(r).id for r in bank.receive(p.ping(BROADCAST_ID), baud_bps=baud)]
+
+    assert heard() == [1, 2, 3]
+    bank.receive(p.write(3, addr(Item.ID), bytes([9])), baud_bps=1_000_000)
+    assert heard() == [1, 2, 9]
+    bank.servo(2).write(Item.PROTOCOL_TYPE, 1)
+    assert heard() == [1, 9]
+    bank.servo(2).write(Item.PROTOCOL_TYPE, 2)
+    bank.vanish(1)
+    assert heard() == [2, 9]
+    bank.reappear(1)
+    bank.servo(9).write(Item.BAUD_RATE, BAUD_CODE_BY_RATE[57_600])
+    assert heard() == [1, 2] and heard(57_600) == [9]
+    bank.servo(9).factory_reset(p.FactoryResetOption.ALL)  # back to ID 1 at 57600 bps
+    assert heard() == [1, 2] and heard(57_600) == [1]
+    servo = bank.servo(2)
+    assert one(bank, p.control_table_backup(2, p.BACKUP_STORE)).error == 0
+    servo.write(Item.ID, 7)
+    assert heard() == [1, 7]
+    servo.backup(p.BACKUP_RESTORE)  # the stored table had ID 2
+    assert heard() == [1, 2]
+    plugged_in = EmulatedServo(5, XM)
+    plugged_in.write(Item.BAUD_RATE, BAUD_CODE_BY_RATE[1_000_000])
+    bank.servos.append(plugged_in)
+    assert heard() == [1, 2, 5]
+
+
+@pytest.mark.parametrize("kind", [bytes, bytearray, memoryview, list])
+def test_crc16_two_bytes_a_step_equals_the_emanuals_byte_loop(kind):
+    rng = np.random.default_rng(7)
+
+    def byte_loop(data: bytes, crc: int) -> int:  # update_crc as the e-manual prints it
+        for byte in data:
+            crc = ((crc << 8) ^ p._CRC_TABLE[((crc >> 8) ^ byte) & 0xFF]) & 0xFFFF
+        return crc
+
+    for n in [*range(40), 263, 264, 1024]:
+        data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        crc = int(rng.integers(0, 1 << 16))
+        assert p.crc16(kind(data), crc) == byte_loop(data, crc), n

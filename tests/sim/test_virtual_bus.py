@@ -347,6 +347,86 @@ def test_wire_timing_answers_as_slowly_as_a_real_bus(bus):
     assert statistics.median(timed) >= wire_ms
 
 
+def _wire_model(servos: dict[int, str], baud: int, latency_ms: float):
+    """The emulator loop's scheduler and a bank, in this process: the wire model without a pty or a clock."""
+    from sim.servo_emulator import bank_from_models
+    from sim.virtual_bus import _Config, _Server
+
+    config = _Config(dict(servos), {}, baud, True, latency_ms / 1000.0, 1e-3, None)
+    bank = bank_from_models(servos, baud_bps=baud)
+    return _Server(None, -1, bank, config), bank
+
+
+@pytest.mark.parametrize("n, baud", [(16, 1_000_000), (32, 4_000_000)])
+def test_wire_model_cycle_is_the_bus_limit_the_benchmark_computes(n, baud):
+    """Sync Write then Fast Sync Read, the tick's two transactions: the reply is due after the write's,
+    the read's and the reply's bytes and one latency, even when the write arrives on its own first."""
+    from controller.dynamixel import protocol as p
+    from tests.benchmarks.bench_bus import bus_limit_s
+
+    server, bank = _wire_model({i: XM for i in range(1, n + 1)}, baud, latency_ms=1.0)
+    ids = list(range(1, n + 1))
+    for servo in bank.servos:
+        servo.write(Item.RETURN_DELAY_TIME, 0)  # as the dynamixel backend sets it
+    write = p.sync_write(addr(Item.GOAL_POSITION), 4, {i: struct.pack("<i", 2048) for i in ids})
+    read = p.fast_sync_read(addr(Item.PRESENT_POSITION), 4, ids)
+    t0 = 100.0
+    server._schedule(bank.receive(write, t0, baud_bps=baud), t0, len(write), baud)
+    assert not server.pending  # a Sync Write has no reply, but it holds the wire
+    t1 = t0 + 20e-6  # the host sends the read at once, while the write is still on the wire
+    server._schedule(bank.receive(read, t1, baud_bps=baud), t1, len(read), baud)
+    (reply,) = server.pending
+    assert p.decode_fast_sync_read_status(reply.data, 4)[0].id == 1
+    fast_s, _ = bus_limit_s(n, baud, 1e-3, 2.0)
+    assert reply.due_s - t0 == pytest.approx(fast_s, abs=1e-9)
+    # Once the wire is free again, a read alone takes only its own bytes.
+    server.pending.clear()
+    t2 = reply.due_s
+    server._schedule(bank.receive(read, t2, baud_bps=baud), t2, len(read), baud)
+    assert server.pending[0].due_s - t2 == pytest.approx((len(read) + len(reply.data)) * 10 / baud + 1e-3)
+
+
+def test_wire_model_a_delay_fault_holds_its_reply_not_the_wire():
+    from controller.dynamixel import protocol as p
+
+    server, bank = _wire_model({1: XM}, BAUD, latency_ms=0.0)
+    bank.servo(1).write(Item.RETURN_DELAY_TIME, 0)
+    bank.delay_replies(0.05, id=1)
+    ping = p.ping(1)
+    server._schedule(bank.receive(ping), 0.0, len(ping), BAUD)
+    server._schedule(bank.receive(ping), 1e-3, len(ping), BAUD)  # the host gave up and asked again
+    late, on_time = sorted(server.pending, key=lambda item: item.seq)
+    assert late.due_s == pytest.approx(0.05 + 24e-5)  # 10 + 14 bytes at 10 us, then the fault's 50 ms
+    assert on_time.due_s == pytest.approx(1e-3 + 24e-5)
+
+
+def test_wire_timing_a_sync_write_holds_the_wire_for_the_read_after_it():
+    """At 57600 baud a byte is 174 us: the read that follows a Sync Write waits for the write's bytes."""
+    baud = 57_600
+    with VirtualBus({1: XM}, baud=baud, wire_timing=True) as slow:
+        port = sdk.PortHandler(slow.port)
+        assert port.openPort() and port.setBaudRate(baud)
+        ph = PatientPacketHandler()
+        group = sdk.GroupSyncWrite(port, ph, addr(Item.LED), 1)
+        group.addParam(1, [1])
+        times = []
+        try:
+            for _ in range(15):
+                start = time.perf_counter()
+                assert group.txPacket() == sdk.COMM_SUCCESS
+                ok(*ph.read4ByteTxRx(port, 1, addr(Item.PRESENT_POSITION))[1:])
+                times.append((time.perf_counter() - start) * 1000)
+        finally:
+            port.closePort()
+    byte_ms = 10 / baud * 1000
+    # Sync Write (14 + id + data bytes), Read (14), the servo's Return Delay Time (500 us), status (15).
+    wire_ms = (14 + len(bytes(group.param)) + 14 + 15) * byte_ms + 0.5
+    # The median, not the least: on a loaded machine a reply later than the SDK's timeout can be
+    # taken for the answer to the next read, which then looks early.
+    assert wire_ms <= statistics.median(times)
+    assert min(times) < wire_ms + 3.0
+
+
 # --- life cycle ---------------------------------------------------------------------------------------------
 def _open_fds() -> set[str]:
     return set(os.listdir("/proc/self/fd"))
