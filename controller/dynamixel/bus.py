@@ -29,7 +29,10 @@ dynamixel-sdk traps this module defends against (4.1.0):
 - ``fastSyncRead`` raises IndexError on a short or late status packet: caught and counted as a failed
   read;
 - it never byte-stuffs what it sends: goals and limits never contain ``FF FF FD`` (positions are
-  below 4096), and the emulator accepts unstuffed packets as servos do.
+  below 4096), and the emulator accepts unstuffed packets as servos do;
+- its CRC is a Python loop a byte at a time and its stuffing pass (whose result ``txPacket`` throws
+  away) copies every packet into a 1024-entry list: `_PacketHandler` computes the CRC with
+  `protocol.crc16` and skips that pass, which together take a third of the host's time per tick.
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ from kinematics import Rig
 
 from ..backend import Backend, BackendError, ServoState, joint_mask
 from ..servo_map import ServoMap
-from . import tables
+from . import protocol, tables
 from .tables import CONTROL_TABLES, HardwareError, Item, OperatingMode
 
 log = logging.getLogger(__name__)
@@ -79,6 +82,17 @@ def latency_timer_ms(port_path: str) -> float | None:
         return float(path.read_text().strip())
     except (OSError, ValueError):
         return None
+
+
+class _PacketHandler(sdk.Protocol2PacketHandler):
+    """Protocol2PacketHandler with `protocol.crc16` (two bytes a step) and without the stuffing pass
+    whose result its txPacket discards (so the packets it sends are the same)."""
+
+    def updateCRC(self, crc_accum, data_blk_ptr, data_blk_size):  # noqa: N802 (SDK name)
+        return protocol.crc16(bytes(data_blk_ptr[:data_blk_size]), crc_accum)
+
+    def addStuffing(self, packet):  # noqa: N802
+        return packet
 
 
 class _QuietPort(sdk.PortHandler):
@@ -127,7 +141,7 @@ class DynamixelBackend(Backend):
         self.joints = [_Joint(j.name, j.servo.id) for j in rig.joints]
         self.ids = [j.servo.id for j in rig.joints]
         self.port = None
-        self.packets = sdk.PacketHandler(PROTOCOL)
+        self.packets = _PacketHandler()
         self._use_fast_read = True
         self._fast_failures = 0
         self._slow_index = 0
@@ -175,15 +189,13 @@ class DynamixelBackend(Backend):
 
     def _sync_write(self, item: Item, values) -> None:
         reg = self._register(item)
-        group = self._write_groups.get(item)
-        if group is None:  # built once per item: the tick loop only changes the data
-            group = self._write_groups[item] = sdk.GroupSyncWrite(self.port, self.packets, reg.address, reg.size_bytes)
-            for servo_id in self.ids:
-                group.addParam(servo_id, [0] * reg.size_bytes)
+        param = []  # what GroupSyncWrite would build: ID then the value's bytes, per servo
         for servo_id, value in zip(self.ids, values):
-            group.changeParam(servo_id, list(int(value).to_bytes(reg.size_bytes, "little", signed=reg.signed)))
+            param.append(servo_id)
+            param += int(value).to_bytes(reg.size_bytes, "little", signed=reg.signed)
         for attempt in range(TRIES):
-            if self._call(group.txPacket) == sdk.COMM_SUCCESS:
+            if self._call(self.packets.syncWriteTxOnly, self.port, reg.address, reg.size_bytes, param,
+                          len(param)) == sdk.COMM_SUCCESS:
                 return
         raise BackendError(f"sync write of {item} failed {TRIES} times on {self.port_path}; the bus is down?")
 
@@ -200,7 +212,6 @@ class DynamixelBackend(Backend):
     # --- lifecycle -------------------------------------------------------------------
     def open(self) -> None:
         self._read_groups: dict[Item, sdk.GroupSyncRead] = {}
-        self._write_groups: dict[Item, sdk.GroupSyncWrite] = {}
         self.port = _QuietPort(self.port_path)
         latency = latency_timer_ms(self.port_path)
         if latency is not None:
@@ -299,6 +310,11 @@ class DynamixelBackend(Backend):
             for servo_id in self.ids:
                 group.addParam(servo_id)
         result = self._call(group.fastSyncRead if fast else group.txRxPacket)
+        if fast and result == sdk.COMM_SUCCESS:  # every servo's block came: decode them at once
+            raw = b"".join(bytes(group.data_dict[servo_id]) for servo_id in self.ids)
+            if len(raw) == len(self.ids) * reg.size_bytes:
+                kind = f"<{'i' if reg.signed else 'u'}{reg.size_bytes}"
+                return np.frombuffer(raw, dtype=kind).astype(float), np.ones(len(self.ids), dtype=bool)
         values = np.zeros(len(self.ids))
         ok = np.zeros(len(self.ids), dtype=bool)
         for j, servo_id in enumerate(self.ids):

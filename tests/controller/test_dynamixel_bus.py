@@ -183,3 +183,40 @@ def test_a_servo_slightly_outside_its_range_is_brought_in_without_a_jump():
         present = np.radians([0.0, (start - 2048) * 360 / 4096, 0.0])
         assert check_commands(sent, limits_of(rig), rig.dt, present, tol=1e-6) == []
         assert np.degrees(sent[0, 1]) < -10 and np.degrees(sent[-1, 1]) > -10
+
+
+def test_the_fast_packet_handler_sends_the_sdks_bytes():
+    """`_PacketHandler` (table CRC, no stuffing pass) against dynamixel-sdk's own handler, byte for byte."""
+    import dynamixel_sdk as sdk
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from controller.dynamixel.bus import _PacketHandler
+
+    class Tap:
+        is_using = False
+
+        def __init__(self):
+            self.sent = b""
+
+        def clearPort(self):  # noqa: N802 (SDK name)
+            pass
+
+        def writePort(self, packet):  # noqa: N802
+            self.sent = bytes(packet)
+            return len(packet)
+
+    @settings(max_examples=60, deadline=None)
+    @given(st.lists(st.tuples(st.integers(1, 252), st.integers(0, 4095)), min_size=1, max_size=32, unique_by=lambda t: t[0]))
+    def check(goals):
+        param = []
+        for servo_id, ticks in goals:
+            param += [servo_id, *ticks.to_bytes(4, "little")]
+        ours, theirs = Tap(), Tap()
+        assert _PacketHandler().syncWriteTxOnly(ours, 116, 4, list(param), len(param)) == sdk.COMM_SUCCESS
+        assert sdk.Protocol2PacketHandler().syncWriteTxOnly(theirs, 116, 4, list(param), len(param)) == sdk.COMM_SUCCESS
+        assert ours.sent == theirs.sent
+        data = list(ours.sent[:-2])
+        assert _PacketHandler().updateCRC(0, data, len(data)) == sdk.Protocol2PacketHandler().updateCRC(0, data, len(data))
+
+    check()
