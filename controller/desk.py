@@ -38,6 +38,7 @@ REFRESH_HZ = 20.0
 PRESENT_EVERY_S = 0.1    # the present-angle readouts
 SLIDER_QUIET_S = 0.5     # a slider the puppeteer moved this recently is not moved by the desk
 SHELL_MOVE_RAD = 1e-4    # re-skin the shell when some joint moved more than this
+FOLD_ABOVE_JOINTS = 12  # rigs with more joints show their branch folders folded
 SHELL_COLOR = (225, 190, 160)
 GHOST_COLOR = (90, 160, 255)
 
@@ -173,8 +174,10 @@ class Desk:
         resume.on_click(lambda _: self._do(self.controller.resume, "resumed"))
         self._status = gui.add_markdown("starting…")
         self._alarms = gui.add_markdown("")
-        for branch, joints in joint_branches(self.rig).items():
-            with gui.add_folder(branch):
+        # A big puppet's sliders would fill pages: its branches start folded but the first.
+        fold = self.rig.n_joints > FOLD_ABOVE_JOINTS
+        for k, (branch, joints) in enumerate(joint_branches(self.rig).items()):
+            with gui.add_folder(branch, expand_by_default=not fold or k == 0):
                 for j in joints:
                     self._add_joint(j)
         self._poses_folder = gui.add_folder("Poses")
@@ -417,7 +420,7 @@ class Desk:
         centre, size = (lo + hi) / 2, float(np.linalg.norm(hi - lo))
         camera = self.server.initial_camera
         camera.look_at = tuple(float(c) for c in centre)
-        camera.position = tuple(float(c) for c in centre + np.array([1.2, -1.6, 0.8]) * max(size, 0.1))
+        camera.position = tuple(float(c) for c in centre + np.array([0.6, -0.8, 0.4]) * max(size, 0.1))
         self._shown = {"present": None, "command": None}
 
     def _update_mesh(self, key: str, mesh, angles: np.ndarray) -> None:

@@ -126,17 +126,21 @@ def slider_latency() -> np.ndarray | None:
             slider.focus()
             page.keyboard.press("Home")  # the bottom of the range; then 0.1 degree steps up, all distinct
             time.sleep(1.0)
-            bottom = round(math.degrees(rig.joints[JOINT].lower), 1)
             sent = []
             for k in range(MOVES):
-                value = round(bottom + 0.1 * (k + 1), 1)
-                sent.append((time.perf_counter(), value))
+                before = round(desk._sliders[JOINT].value, 1)
+                t_press = time.perf_counter()
                 page.keyboard.press("ArrowRight")
                 # One move at a time, as a hand does: the next key waits until this one has landed,
                 # so the figure is each move's own latency, not a queue behind a busy browser.
-                deadline = time.perf_counter() + 2.0
-                while round(desk._sliders[JOINT].value, 1) != value and time.perf_counter() < deadline:
+                deadline = t_press + 2.0
+                while round(desk._sliders[JOINT].value, 1) == before and time.perf_counter() < deadline:
                     time.sleep(0.0005)
+                after = round(desk._sliders[JOINT].value, 1)
+                if after != before:
+                    sent.append((t_press, after))
+                else:  # the key was lost (a re-render took the focus): focus again, not counted
+                    slider.focus()
                 time.sleep(GAP_S)
             time.sleep(0.2)
             browser.close()
