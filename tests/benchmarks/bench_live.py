@@ -166,21 +166,60 @@ def _latencies_rounded(ctl, backend, sent) -> np.ndarray:
     return np.array(out)
 
 
-def _row(name: str, lat: np.ndarray | None) -> tuple[str, str]:
+def bare_viser_latency(moves: int = 200) -> np.ndarray | None:
+    """For scale: a key press on a lone viser slider to its server callback (no puppet, no desk)."""
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        return None
+    import viser
+    from playwright.sync_api import sync_playwright
+
+    server = viser.ViserServer(port=0, verbose=False)
+    slider = server.gui.add_slider("x", min=0, max=1000, step=0.1, initial_value=0)
+    arrived: list[float] = []
+    slider.on_update(lambda _: arrived.append(time.perf_counter()))
+    out = []
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=chromium, headless=True,
+                                        args=["--no-sandbox", "--disable-gpu"])
+            page = browser.new_page()
+            page.goto(f"http://127.0.0.1:{server.get_port()}/")
+            handle = page.get_by_role("slider").first
+            handle.wait_for(timeout=30000)
+            handle.focus()
+            time.sleep(1.0)
+            for _ in range(moves):
+                n, t_press = len(arrived), time.perf_counter()
+                page.keyboard.press("ArrowRight")
+                while len(arrived) == n and time.perf_counter() - t_press < 2.0:
+                    time.sleep(0.0005)
+                if len(arrived) > n:
+                    out.append(arrived[n] - t_press)
+                time.sleep(GAP_S)
+            browser.close()
+    finally:
+        server.stop()
+    return np.array(out)
+
+
+def _row(name: str, lat: np.ndarray | None, moves: int | None = None) -> tuple[str, str]:
     if lat is None or len(lat) == 0:
         return name, "n/a (no chromium: apt-get install chromium)"
     ms = lat * 1e3
     return name, (f"median {np.median(ms):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms, "
-                  f"max {ms.max():.1f} ms ({len(ms)} of {MOVES} moves matched)")
+                  f"max {ms.max():.1f} ms ({len(ms)} moves)")
 
 
 def run() -> list[tuple[str, str]]:
     osc = osc_latency()
     slider = slider_latency()
+    bare = bare_viser_latency()
     tick_ms = 10.0
     return [_row("OSC message -> goal packet written (mock bus, 100 Hz loop)", osc),
             _row("desk slider key press (Chromium) -> goal packet written", slider),
-            ("for scale: half a control tick (the mean wait for the next tick)", f"{tick_ms / 2:.2f} ms")]
+            ("for scale: half a control tick (the mean wait for the next tick)", f"{tick_ms / 2:.2f} ms"),
+            _row("for scale: a lone viser slider, key press -> server callback", bare)]
 
 
 if __name__ == "__main__":
