@@ -38,6 +38,7 @@ REFRESH_HZ = 20.0
 PRESENT_EVERY_S = 0.1    # the present-angle readouts
 SLIDER_QUIET_S = 0.5     # a slider the puppeteer moved this recently is not moved by the desk
 SHELL_MOVE_RAD = 1e-4    # re-skin the shell when some joint moved more than this
+WARM_MARGIN_C = 10.0    # a servo this close to the rig's max temperature is shown as warm
 FOLD_ABOVE_JOINTS = 12  # rigs with more joints show their branch folders folded
 SHELL_COLOR = (225, 190, 160)
 GHOST_COLOR = (90, 160, 255)
@@ -469,10 +470,20 @@ class Desk:
             status += f"\n\n{self._message}"
         if self._status.content != status:
             self._status.content = status
-        alarms = "" if not (state.alarms or state.fault) else "### ⚠ alarms\n" + "\n".join(
-            [f"- **{k}**: {v}" for k, v in state.alarms.items()] + ([f"- fault: {state.fault}"] if state.fault else []))
+        lines = [f"- **{k}**: {v}" for k, v in state.alarms.items()] + ([f"- fault: {state.fault}"] if state.fault else [])
+        lines += self._warm_lines(state)
+        alarms = "### ⚠ alarms\n" + "\n".join(lines) if lines else ""
         if self._alarms.content != alarms:
             self._alarms.content = alarms
+
+    def _warm_lines(self, state) -> list[str]:
+        """Servos within WARM_MARGIN_C of the rig's fault temperature: a warning before the fault."""
+        temps = state.temperature_c
+        if temps is None:
+            return []
+        limit = self.rig.max_temperature_c
+        warm = [(n, t) for n, t in zip(self.rig.joint_names, temps) if np.isfinite(t) and t >= limit - WARM_MARGIN_C]
+        return [f"- {n}: warm, {t:.0f} °C (faults at {limit:g} °C)" for n, t in warm if n not in state.alarms]
 
     def _sync_sliders(self, state=None, force: bool = False) -> None:
         """Move sliders to the targets where something other than the slider changed them (a pose)."""

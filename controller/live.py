@@ -73,6 +73,7 @@ class LiveState:
     watchdog: bool = False
     pose_moving: bool = False
     limp: np.ndarray | None = None  # (J,) bool, torque off
+    temperature_c: np.ndarray | None = None  # (J,) the servos' last reported temperatures, where read
     playing: str = ""  # "pose" / a show's name, while one moves the puppet
     recording: bool = False
     ticks: int = 0
@@ -126,6 +127,7 @@ class LiveController:
         self._profile_what = self._show_name = ""
         self._limp = np.zeros(n, dtype=bool)
         self._take: list | None = None
+        self._temperature: np.ndarray | None = None
         self.shows: dict[str, object] = {}
         self._profile_i = 0
         self._mode = LIVE
@@ -389,7 +391,8 @@ class LiveController:
                              command=command, target=self._targets.copy(), alarms=dict(self._alarms),
                              watchdog=self._watchdog, pose_moving=self._profile is not None or
                              self._pending_pose is not None or self._pending_show is not None,
-                             limp=self._limp.copy(), playing=self._profile_what if self._profile is not None
+                             limp=self._limp.copy(), temperature_c=None if self._temperature is None
+                             else self._temperature.copy(), playing=self._profile_what if self._profile is not None
                              else "", recording=self._take is not None, fault=self.fault, **self._counts)
 
     # --- the loop ---------------------------------------------------------------------
@@ -434,6 +437,7 @@ class LiveController:
             state = self.backend.read_state()
             present = np.array(state.position, dtype=float)
             alarms = {j.name: e for j, e in zip(self.rig.joints, state.errors) if e}
+            temperature = None if state.temperature_c is None else np.array(state.temperature_c, dtype=float)
             if self._mode == LIVE:
                 target = self._next_target(now)
                 limp = self._limp
@@ -447,6 +451,7 @@ class LiveController:
                 self._limiter.reset(np.where(np.isfinite(present), present, self._limiter.position))
         with self._lock:
             self._present = present
+            self._temperature = temperature
             if self._take is not None:
                 self._take.append((now, present.copy()))
             for name, err in alarms.items():

@@ -354,3 +354,16 @@ def test_the_desk_calibrates_a_reversed_offset_joint(tmp_path):
     lo, hi = np.degrees([calibrated.joints[0].lower, calibrated.joints[0].upper])
     assert -77.5 <= lo <= -76 and 91 <= hi <= 92.5
     assert (tmp_path / "arm3.yaml.bak").read_text() == ARM3.read_text()
+
+
+def test_alarms_show_a_warm_servo_then_the_fault_and_stop_applies_on_stop(desk_on_mock):
+    desk, ctl, backend = desk_on_mock()
+    rig = ctl.rig
+    elbow = rig.joints[1].servo.id
+    backend.bus.heat(elbow, rig.max_temperature_c - 5)  # warm, not yet a fault
+    assert _poll(lambda: "elbow: warm" in desk._alarms.content)
+    backend.bus.heat(elbow, rig.max_temperature_c + 5)  # on_fault stop: the loop stops on it
+    assert _poll(lambda: "- fault: joint elbow" in desk._alarms.content)
+    assert ctl.fault and "elbow" in ctl.fault
+    desk._do(ctl.stop, "stopped")
+    assert ctl.state().mode == "stopped" and backend.stopped_with == rig.on_stop
