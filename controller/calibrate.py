@@ -493,3 +493,22 @@ def dry_run(rig, backend, joint, speed_fraction: float = DRY_RUN_SPEED_FRACTION,
     return DryRunReport(joint=spec.name, legs=tuple(legs), start_position=present, commands=commands,
                         speed_fraction=fraction, peak_speed_dps=math.degrees(peak), stopped_by=stopped_by,
                         fault=fault, on_stop=on_stop)
+
+
+def reopen_with(backend, rig) -> None:
+    """Re-open an open dynamixel (or mock) backend on the same port with `rig`'s calibration.
+
+    For the desk's dry run: after a calibration is written, the servos must be driven through the new
+    map and position limits. The port is closed and the same backend object opened again (so a mock's
+    virtual bus, which the object owns, keeps running and is stopped by its own close later); the
+    open configures every servo afresh and turns torque on holding where each one is.
+    """
+    from .dynamixel.bus import DynamixelBackend
+
+    if not isinstance(backend, DynamixelBackend):
+        raise ValueError(f"the {backend.name} backend has no servos to calibrate; use --backend dynamixel or mock")
+    port, baud = backend.port_path, backend.baudrate
+    DynamixelBackend.close(backend)  # the port only; MockBackend.close would stop its virtual bus
+    DynamixelBackend.__init__(backend, rig, port=port, baudrate=baud)
+    DynamixelBackend.open(backend)
+

@@ -17,9 +17,10 @@ acceleration limits, the soft start, the watchdog; see `controller.live`). On it
 Threads: viser calls the callbacks on its own threads; `_refresh` runs in a thread of its own at
 `REFRESH_HZ`, reading `controller.state()` and pushing what changed. A slider value set by the desk
 (following a pose move) comes back as an update with no client, which is ignored, so only the
-puppeteer's hand moves a target. While a page is open the desk counts as a present input (a slider
-let go at its target is still reached, however long the joint takes; the controller's watchdog is
-for inputs that fall silent); when the last page closes the puppet holds at once.
+puppeteer's hand moves a target. An open page is an attached input (`LiveController.attach_input`):
+a slider let go at its target is still reached, however long the joint takes and however busy the
+machine; the silence watchdog is for inputs that can fall silent. When the last page closes the
+puppet holds at once.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import logging
 import math
 import threading
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -100,6 +102,8 @@ class Desk:
         self._message = ""
         self.book = None
         self.counts = {"slider_moves": 0, "refreshes": 0}
+        self._dry_thread: threading.Thread | None = None
+        self._dry_stop = types.SimpleNamespace(signum=None)
 
     # --- life cycle ------------------------------------------------------------------
     def start(self) -> Desk:
@@ -158,19 +162,19 @@ class Desk:
     # --- connections: no browser, no puppeteer: hold --------------------------------------
     def _client_connected(self, client) -> None:
         self._clients += 1
+        self.controller.attach_input()
         self._sync_sliders(force=True)
 
     def _client_disconnected(self, client) -> None:
         self._clients = max(0, self._clients - 1)
-        if self._clients == 0:
-            self.controller.hold_inputs("the last desk page closed")
+        self.controller.detach_input("a desk page closed")
 
     # --- GUI -------------------------------------------------------------------------
     def _build_gui(self) -> None:
         gui = self.server.gui
         gui.add_markdown(f"## puppetrig · {self.rig.name}")
         stop = gui.add_button("STOP", color="red", icon=None, hint=f"apply on_stop ({self.rig.on_stop}) now")
-        stop.on_click(lambda _: self._do(self.controller.stop, "stopped: inputs ignored until Resume"))
+        stop.on_click(lambda _: self._do(self._stop, None))
         resume = gui.add_button("Resume", color="green", hint="torque on, restart from the present pose")
         resume.on_click(lambda _: self._do(self.controller.resume, "resumed"))
         self._status = gui.add_markdown("starting…")
@@ -191,6 +195,13 @@ class Desk:
             self._build_teach(gui)
         with gui.add_folder("Calibrate", expand_by_default=False):
             self._build_calibrate(gui)
+
+    def _stop(self) -> str:
+        if self._dry_thread is not None and self._dry_thread.is_alive():
+            self._dry_stop.signum = 2  # as Ctrl-C: the dry run brakes and applies on_stop
+            return "stopping the dry run: braking, then on_stop"
+        self.controller.stop()
+        return "stopped: inputs ignored until Resume"
 
     def _add_joint(self, j: int) -> None:
         gui, joint = self.server.gui, self.rig.joints[j]
@@ -336,7 +347,8 @@ class Desk:
     # --- calibrate one joint, as `puppetrig calibrate` does -------------------------------------
     def _build_calibrate(self, gui) -> None:
         gui.add_markdown("One joint, torque off: 1 put it at rest, 2 move it the positive way, "
-                         "3 sweep it end to end, 4 write the rig (a .bak is kept). Restart `live` to use it.")
+                         "3 sweep it end to end, 4 write the rig (a .bak is kept), 5 watch it go slowly to "
+                         "rest, min, max and rest with the new numbers (the desk then drives with them).")
         self._cal_joint = gui.add_dropdown("joint", options=list(self.rig.joint_names))
         self._cal = {}
         gui.add_button("0 · torque off").on_click(lambda _: self._do(self._cal_begin, None))
@@ -345,6 +357,7 @@ class Desk:
         self._cal_sweep = gui.add_button("3 · start sweep")
         self._cal_sweep.on_click(lambda _: self._do(self._cal_toggle_sweep, None))
         gui.add_button("4 · write rig", color="blue").on_click(lambda _: self._do(self._cal_write, None))
+        gui.add_button("5 · slow dry run").on_click(lambda _: self._do(self._cal_dry_run, None))
         self._cal_md = gui.add_markdown("")
 
     def _raw_ticks(self, angles) -> np.ndarray:
@@ -403,8 +416,55 @@ class Desk:
         if "text" not in self._cal:
             raise ValueError("no calibration proposed yet: steps 0 to 3 first")
         write_rig(self.rig.path, self._cal.pop("text"))
-        return (f"wrote {self.rig.path} (previous kept as .bak); restart `puppetrig live` to drive with it, "
-                f"or run `puppetrig calibrate {self.rig.path} --joint {self._cal['joint']}` for the slow dry run")
+        self._cal["written"] = True
+        return f"wrote {self.rig.path} (previous kept as .bak); press 5 for the slow dry run"
+
+    def _cal_dry_run(self) -> str:
+        """The new calibration, driven: the servos re-opened with it, then `calibrate.dry_run` on the joint."""
+        from kinematics import load_rig
+
+        from .calibrate import dry_run, reopen_with
+
+        if not self._cal.get("written"):
+            raise ValueError("write the calibration first (step 4)")
+        if self._dry_thread is not None and self._dry_thread.is_alive():
+            raise ValueError("a dry run is running; STOP ends it")
+        name, new_rig = self._cal["joint"], load_rig(self.rig.path)
+        self._dry_stop.signum = None
+        # Its own thread: page callbacks (STOP above all) must still run while the joint moves.
+        self._dry_thread = threading.Thread(target=self._run_dry, args=(name, new_rig, dry_run, reopen_with),
+                                            name="puppetrig-dry-run", daemon=True)
+        self._dry_thread.start()
+        return f"{name}: slow dry run with the new calibration… (STOP brakes it and applies on_stop)"
+
+    def _run_dry(self, name, new_rig, dry_run, reopen_with) -> None:
+        ctl = self.controller
+        ctl.shutdown()  # the dry run has the bus to itself, then the loop goes on with the new rig
+        try:
+            with ctl._io_lock:
+                reopen_with(ctl.backend, new_rig)
+                report = dry_run(new_rig, ctl.backend, name, stop=self._dry_stop)
+            ctl.adopt_rig(new_rig)
+            self.rig = new_rig
+            self._rerange_sliders()
+            self._cal = {}
+            if report.ok:
+                legs = ", ".join(f"{leg.pose} {leg.reached_deg:.1f}°" for leg in report.legs)
+                self._message = f"{name}: dry run reached {legs}; the desk drives with the new calibration"
+            else:
+                self._message = f"**{name}: dry run problems:** " + "; ".join(report.problems())
+            if report.on_stop is not None:  # it stopped early and left the servos in on_stop
+                ctl.stop()
+        except Exception as exc:  # the page shows why; the servos are in on_stop (dry_run saw to it)
+            log.warning("desk: dry run: %s", exc)
+            self._message = f"**dry run not done:** {exc}"
+        finally:
+            ctl.start()
+
+    def _rerange_sliders(self) -> None:
+        for j, slider in self._sliders.items():
+            joint = self.rig.joints[j]
+            slider.min, slider.max = round(math.degrees(joint.lower), 2), round(math.degrees(joint.upper), 2)
 
     # --- 3-D scene -----------------------------------------------------------------------
     def _build_scene(self) -> None:
@@ -438,8 +498,6 @@ class Desk:
         period, next_present = 1.0 / REFRESH_HZ, 0.0
         while not self._halt.wait(period):
             try:
-                if self._clients > 0:  # an open page is a present input, even with its sliders still
-                    self.controller.keepalive()
                 state = self.controller.state()
                 now = time.monotonic()
                 if now >= next_present:

@@ -12,7 +12,8 @@ acceleration) before `backend.write_goals`, whatever input set them. Rules, in o
 - ``set_pose(name | {joint: deg} | (J,) rad)``: a move to the pose along `safety.soft_start`
   (synchronized minimum jerk at `soft_start_fraction` of the limits) from the present command;
   joints the pose leaves alone (NaN, as in `Show.poses`) keep their targets.
-- Watchdog: when no input arrived for ``input_timeout_s`` (and no pose move is running), the targets
+- Watchdog: when no input arrived for ``input_timeout_s`` (no pose move running, no input attached:
+  an open desk page is attached until it closes, and its closing holds at once), the targets
   freeze once at the present commanded pose, or, for a joint still moving, at the point where it
   can brake to rest inside its acceleration limit (equal to the commanded pose for a joint at
   rest). ``state().watchdog`` is then True; the next input clears it.
@@ -128,6 +129,7 @@ class LiveController:
         self._limp = np.zeros(n, dtype=bool)
         self._take: list | None = None
         self._temperature: np.ndarray | None = None
+        self._attached = 0  # inputs present though silent (desk pages): no silence watchdog meanwhile
         self.shows: dict[str, object] = {}
         self._profile_i = 0
         self._mode = LIVE
@@ -279,15 +281,36 @@ class LiveController:
             raise ValueError(f"a pose of angles must have shape ({n},) radians, got {goal.shape}")
         return goal
 
-    def keepalive(self) -> None:
-        """An input that is there but has nothing new to say (a desk page open, its sliders still).
+    def adopt_rig(self, rig) -> None:
+        """Drive `rig` from now on (a new calibration of the same joints), from the present pose.
 
-        Renews the watchdog's clock without counting an input: a slider let go at its target must
-        still be reached, however long the joint takes. It never lifts a hold the watchdog made.
+        Call with the loop stopped (`shutdown`) and the backend already speaking `rig` (see
+        `controller.calibrate.reopen_with`); the limits, limiter and targets restart from the present.
+        """
+        if tuple(rig.joint_names) != tuple(self.rig.joint_names):
+            raise ValueError(f"rig {rig.name!r} has other joints than {self.rig.name!r}; restart live with it")
+        with self._io_lock:
+            self.rig, self.limits, self.dt = rig, limits_of(rig), rig.dt
+            self._limiter = None
+            self._restart_from(np.array(self.backend.read_state().position, dtype=float))
+
+    def attach_input(self) -> None:
+        """An input that is there even when it says nothing (an open desk page, its sliders still).
+
+        While any is attached the silence watchdog does not hold: a slider let go at its target must
+        still be reached, however long the joint takes, and however busy the machine. The input's
+        going away (`detach_input`) is what holds.
         """
         with self._lock:
-            if self._mode == LIVE and not self._watchdog:
-                self._last_input_t = self.clock.now()
+            self._attached += 1
+
+    def detach_input(self, reason: str) -> None:
+        """An attached input went away; the last one to go holds the puppet at once (`hold_inputs`)."""
+        with self._lock:
+            self._attached = max(0, self._attached - 1)
+            last = self._attached == 0
+        if last:
+            self.hold_inputs(reason)
 
     def hold_inputs(self, reason: str) -> None:
         """Hold now, as the watchdog does (brake to rest where each joint can), ending any pose move or show.
@@ -419,7 +442,7 @@ class LiveController:
                 if self._profile_i >= len(self._profile):
                     self._profile = None
                     self._last_input_t = now  # the watchdog counts from the end of a pose move
-            elif not self._watchdog and now - self._last_input_t > self.input_timeout_s:
+            elif not self._watchdog and not self._attached and now - self._last_input_t > self.input_timeout_s:
                 v = lim.velocity
                 stop_at = lim.position + np.sign(v) * stopping_distance(v, self.limits.max_accel, self.dt)
                 self._targets = np.clip(stop_at, self.limits.lower, self.limits.upper)

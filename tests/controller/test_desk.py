@@ -306,8 +306,8 @@ def test_a_loopback_desk_refuses_other_hosts_and_other_sites(desk_on_mock):
 
 def test_closing_the_last_page_holds_the_puppet(desk_on_mock):
     desk, ctl, backend = desk_on_mock(timeout=60.0)
+    desk._client_connected(None)
     ctl.set_joint("wrist", 150.0)
-    desk._clients = 1
     desk._client_disconnected(None)
     assert _poll(lambda: ctl.state().watchdog)
     time.sleep(0.3)
@@ -346,6 +346,13 @@ def test_the_desk_calibrates_a_reversed_offset_joint(tmp_path):
             message = desk._cal_toggle_sweep()
             assert "zero_ticks 2400, direction -1" in message
             desk._cal_write()
+            hand(0.0)
+            desk._cal_dry_run()  # in its own thread; the desk then drives with the new numbers
+            desk._dry_thread.join(60)
+            assert "dry run reached rest" in desk._message, desk._message
+            assert ctl.rig.joints[0].servo.zero_ticks == 2400 and desk._sliders[0].min < -70
+            assert ctl.set_joint("shoulder", 30.0)  # now in true degrees: the horn goes where it should
+            assert _poll(lambda: abs(backend.bus.servo(1).read(Item.PRESENT_POSITION) - true_ticks(30.0)) < 3)
         finally:
             desk.close()
     calibrated = load_rig(rig_path)

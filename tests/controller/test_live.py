@@ -327,15 +327,17 @@ def test_threaded_loop_on_the_real_clock(rig):
     assert check_commands(goals, limits_of(rig), rig.dt, np.zeros(3)) == []
 
 
-def test_keepalive_lets_a_slow_move_finish_but_never_lifts_a_hold(rig):
+def test_an_attached_input_lets_a_slow_move_finish_and_its_going_holds(rig):
     ctl, backend = make(rig, timeout=0.5)
+    ctl.attach_input()  # a desk page
     ctl.set_joint("wrist", 150.0)  # 0.8 s away at 240 deg/s: longer than the input timeout
-    for _ in range(150):
-        ctl.keepalive()
-        ctl.run(max_ticks=1)
-        ctl.clock.sleep_until(ctl.clock.now())
+    ctl.run(max_ticks=150)
+    assert not ctl.state().watchdog
     assert math.degrees(ctl.state().command[2]) == pytest.approx(150.0, abs=1e-6)
-    ctl.run(max_ticks=60)  # no keepalive: the watchdog holds
-    assert ctl.state().watchdog
-    ctl.keepalive()
-    assert ctl.state().watchdog
+    ctl.set_joint("wrist", -150.0)
+    ctl.run(max_ticks=20)
+    ctl.detach_input("the page closed")  # mid-move: holds where it can brake to rest
+    ctl.run(max_ticks=150)
+    s = ctl.state()
+    assert s.watchdog and -150.0 + 1.0 < math.degrees(s.command[2]) < 150.0
+    assert within_limits(rig, backend) == []
