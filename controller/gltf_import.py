@@ -1251,8 +1251,10 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
     root = to_rig_world(up)
     spec = load_mapping(mapping) if mapping is not None else MappingSpec()
     map_name = Path(mapping).name if mapping is not None else "<no mapping>"
-    if not out_dir.is_dir():
-        raise ConfigError([f"--out: {out_dir} is not a folder; create it first"])
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError([f"--out: {out_dir} is a file, not a folder; name a folder for the rig, shell and shows"])
+    if not out_dir.exists() and not out_dir.parent.is_dir():
+        raise ConfigError([f"--out: {out_dir.parent} does not exist; create it, or name a folder inside one"])
     gltf = _load_document(path)
     buffers = _buffers(gltf, path)
     skin_i = _the_skin(gltf, path)
@@ -1304,6 +1306,7 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
             + "".join(f"# {j}: range_deg proposed from the clips' angles; narrow it to what the mechanism allows\n"
                       for j in proposed)
             + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120))
+    out_dir.mkdir(exist_ok=True)  # only now that nothing can fail before the files are written
     _write_ply(mesh_path, vertices, faces)
     save_weights(weights_path, idx, w, bone_names)
     write_atomic(rig_path, text)

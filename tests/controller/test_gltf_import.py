@@ -333,6 +333,19 @@ def test_skin_count_errors(tmp_path, skins, needle):
     _one_line_error(lambda: import_gltf(path, None, out), "puppet.glb", needle)
 
 
+def test_out_folder_is_made_only_for_a_good_import(tmp_path):
+    path, *_ = _model(tmp_path)
+    (tmp_path / "servos.yaml").write_text(MAPPING)
+    import_gltf(path, tmp_path / "servos.yaml", tmp_path / "new")
+    assert (tmp_path / "new" / "puppet.yaml").exists()
+    (tmp_path / "bad.yaml").write_text(MAPPING.replace("  arm:", "  ar:"))
+    _one_line_error(lambda: import_gltf(path, tmp_path / "bad.yaml", tmp_path / "never"), "joints.ar")
+    assert not (tmp_path / "never").exists()  # nothing half-made
+    (tmp_path / "afile").write_text("")
+    _one_line_error(lambda: import_gltf(path, None, tmp_path / "afile"), "--out", "is a file")
+    _one_line_error(lambda: import_gltf(path, None, tmp_path / "no" / "such"), "--out", "does not exist")
+
+
 def test_missing_buffer(tmp_path):
     path, *_ = _model(tmp_path, fmt="gltf")
     (tmp_path / "puppet.bin").unlink()
