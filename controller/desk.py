@@ -25,6 +25,8 @@ puppet holds at once.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 import math
 import threading
@@ -129,7 +131,8 @@ class Desk:
         if self._thread is not None:
             self._thread.join(2.0)
         if self.server is not None:
-            self.server.stop()
+            with contextlib.redirect_stdout(io.StringIO()):  # viser announces its stop; the CLI says its own
+                self.server.stop()
             self.server = None
 
     @property
