@@ -32,7 +32,24 @@ dynamixel-sdk traps this module defends against (4.1.0):
   below 4096), and the emulator accepts unstuffed packets as servos do;
 - its CRC is a Python loop a byte at a time and its stuffing pass (whose result ``txPacket`` throws
   away) copies every packet into a 1024-entry list: `_PacketHandler` computes the CRC with
-  `protocol.crc16` and skips that pass, which together take a third of the host's time per tick.
+  `protocol.crc16` and skips that pass (for what still goes the SDK's way: configuration, single
+  reads, the fallbacks below);
+- in the tick it is the SDK's Python that costs (32 servos: 0.37 ms of host time a cycle, near half
+  the 4 Mbit/s bus's 2.2 ms): ``rxPacket`` gathers a reply in byte lists over several ``readPort``
+  calls, searches them for the header and copies them through ``removeStuffing``; GroupSyncRead
+  parses a reply servo by servo; pyserial's write converts a list byte by byte and selects after
+  every write. So the tick's transactions bypass the SDK's packet and group code, keeping its rules
+  (``clearPort`` before each write, its packet timeout, the same bytes): the goals' Sync Write is
+  packed by `protocol.SyncWritePacker` and written in one ``os.write``; a (Fast) Sync Read's request
+  is built once (it never changes) and its reply read whole (`_QuietPort.read_packets`, a select a
+  chunk) and checked in one struct call by `protocol.FastSyncReadStatus` / `SyncReadStatuses`
+  (headers, IDs in order, LEN, CRC). A reply of any other shape (short, late, corrupt, a stranger's,
+  noise before it, stuffed) is handed back unread to the SDK's parser, so it comes to what it always
+  came to; ``fast_path = False`` takes the SDK's route throughout. As in the SDK's group reads, the
+  servos' ERR bytes are not looked at (Hardware Error Status, read in rotation, reports faults);
+- GroupSyncRead keeps the last read's data: a Fast Sync Read reply that names a servo twice leaves
+  another with its data of the tick before, and a read whose write fails leaves the last read
+  available: both are emptied first, so that servo counts as silent and is asked on its own.
 """
 
 from __future__ import annotations
@@ -41,12 +58,15 @@ import logging
 import math
 import os
 import select
+import struct
+import termios
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import dynamixel_sdk as sdk
 import numpy as np
+import serial
 
 from kinematics import Rig
 
@@ -96,9 +116,12 @@ class _PacketHandler(sdk.Protocol2PacketHandler):
 
 
 class _QuietPort(sdk.PortHandler):
-    """PortHandler that sleeps in select() instead of spinning, on a monotonic clock."""
+    """PortHandler that sleeps in select() instead of spinning, on a monotonic clock, writes a packet in
+    one os.write, and reads a whole packet in one go (`read_packets`); bytes given back with `unread`
+    are the first that the SDK's own parser reads next."""
 
     latency_ms = DEFAULT_LATENCY_MS
+    _unread = b""
 
     def getCurrentTime(self):  # noqa: N802 (SDK name); ms, monotonic so clock jumps cannot cut a read
         return time.monotonic() * 1000.0
@@ -107,7 +130,19 @@ class _QuietPort(sdk.PortHandler):
         self.packet_start_time = self.getCurrentTime()
         self.packet_timeout = self.tx_time_per_byte * packet_length + self.latency_ms * 2.0 + 2.0
 
+    def clearPort(self):  # noqa: N802
+        if not self.ser.is_open:
+            raise serial.PortNotOpenError()
+        self._unread = b""
+        try:
+            termios.tcflush(self.ser.fd, termios.TCIFLUSH)  # pyserial's reset_input_buffer, two calls fewer
+        except termios.error as exc:  # an unplugged adapter: a serial error, so the tick reports it by joint
+            raise serial.SerialException(f"could not flush {self.port_name}: {exc}") from None
+
     def readPort(self, length):  # noqa: N802
+        if self._unread:
+            data, self._unread = self._unread[:length], self._unread[length:]
+            return data
         data = self.ser.read(length)
         if data:
             return data
@@ -116,6 +151,57 @@ class _QuietPort(sdk.PortHandler):
             select.select([self.ser.fileno()], [], [], min(remaining_s, 0.05))
             return self.ser.read(length)
         return data
+
+    def writePort(self, packet):  # noqa: N802
+        # pyserial's write converts a list byte by byte and selects for room after every write; the fd
+        # is non-blocking, so a full output buffer (EAGAIN) waits in select here as it does there.
+        if not self.ser.is_open:
+            raise serial.PortNotOpenError()
+        data, fd, written = memoryview(bytes(packet)), self.ser.fd, 0
+        while written < len(data):
+            try:
+                written += os.write(fd, data[written:])
+            except (BlockingIOError, InterruptedError):
+                select.select([], [fd], [])
+        return written
+
+    def read_packets(self, size: int, heads) -> bytes:
+        """Up to `size` bytes, waiting until the packet timeout (`setPacketTimeout`) at most, and no more
+        once a head is not where `heads` (offset, bytes) says: replies of another shape are the SDK's
+        to judge, as they come.
+
+        pyserial's read, with the packet's deadline as select's timeout: one wake-up a chunk.
+        """
+        if not self.ser.is_open:
+            raise serial.PortNotOpenError()
+        fd, deadline_ms, data, checked = self.ser.fd, self.packet_start_time + self.packet_timeout, b"", 0
+        while len(data) < size:
+            wait_s = max(deadline_ms - self.getCurrentTime(), 0.0) / 1000.0
+            if not select.select([fd], [], [], wait_s)[0]:
+                break
+            chunk = os.read(fd, size - len(data))
+            if not chunk:  # ready but empty: what pyserial reports as a vanished device
+                raise serial.SerialException("device reports readiness to read but returned no data")
+            data += chunk
+            while checked < len(heads) and heads[checked][0] + len(heads[checked][1]) <= len(data):
+                offset, head = heads[checked]
+                if data[offset:offset + len(head)] != head:
+                    return data
+                checked += 1
+        return data
+
+    def unread(self, data: bytes) -> None:
+        self._unread = bytes(data) + self._unread
+
+
+@dataclass(frozen=True)
+class _GroupRead:
+    """One (Fast) Sync Read of one item from the rig's servos, laid out once."""
+
+    fast: bool
+    request: bytes  # what GroupSyncRead sends: it never changes, nor its CRC
+    reply: protocol.FastSyncReadStatus | protocol.SyncReadStatuses  # the reply when every servo answers
+    timeout_bytes: int  # syncReadTx's packet timeout: (11 + data bytes) per servo
 
 
 @dataclass
@@ -132,6 +218,9 @@ class DynamixelBackend(Backend):
     """Real servos on a serial port. `port` / `baudrate` override the rig's `bus:`."""
 
     name = "dynamixel"
+    #: False: the tick's transactions go through dynamixel-sdk's own group classes and parser, as they
+    #: did before the fast path; the tests' reference for it, and a way round it should a bus need one.
+    fast_path = True
 
     def __init__(self, rig: Rig, port: str | None = None, baudrate: int | None = None):
         super().__init__(rig)
@@ -144,6 +233,10 @@ class DynamixelBackend(Backend):
         self.packets = _PacketHandler()
         self._use_fast_read = True
         self._fast_failures = 0
+        self._any_silent = False  # a joint's silent_ticks is above 0
+        self._all_answered = np.ones(rig.n_joints, dtype=bool)  # read-only: the mask when every servo answered
+        self._all_answered.setflags(write=False)
+        self._registers: dict[Item, tables.Register] = {}
         self._slow_index = 0
         self._present_ticks = np.zeros(rig.n_joints)
         self._slow: dict[Item, np.ndarray] = {}
@@ -188,30 +281,71 @@ class DynamixelBackend(Backend):
         return self.packets.getRxPacketError(error).strip()
 
     def _sync_write(self, item: Item, values) -> None:
+        send = self._sync_write_try(item, values)
+        for attempt in range(TRIES):
+            if send() == sdk.COMM_SUCCESS:
+                return
+        raise BackendError(f"sync write of {item} failed {TRIES} times on {self.port_path}; the bus is down?")
+
+    def _sync_write_try(self, item: Item, values):
+        """One try of the Sync Write: the packet packed by `protocol.SyncWritePacker`, or for values it
+        does not take (floats, out of range) the SDK's route, which raises what it always raised."""
         reg = self._register(item)
+        packet = self._pack(item, reg, values)
+        if packet is not None:
+            return lambda: self._call(self._send, packet)
         param = []  # what GroupSyncWrite would build: ID then the value's bytes, per servo
         for servo_id, value in zip(self.ids, values):
             param.append(servo_id)
             param += int(value).to_bytes(reg.size_bytes, "little", signed=reg.signed)
-        for attempt in range(TRIES):
-            if self._call(self.packets.syncWriteTxOnly, self.port, reg.address, reg.size_bytes, param,
-                          len(param)) == sdk.COMM_SUCCESS:
-                return
-        raise BackendError(f"sync write of {item} failed {TRIES} times on {self.port_path}; the bus is down?")
+        return lambda: self._call(self.packets.syncWriteTxOnly, self.port, reg.address, reg.size_bytes,
+                                  param, len(param))
 
-    def _register(self, item: Item):
+    def _pack(self, item: Item, reg, values) -> bytes | None:
+        if item not in self._packers:
+            self._packers[item] = self._packer(reg)
+        packer = self._packers[item]
+        if packer is None or not self.fast_path:
+            return None
+        try:
+            return packer.pack(np.asarray(values).tolist())
+        except (TypeError, ValueError, struct.error):
+            return None
+
+    def _packer(self, reg) -> protocol.SyncWritePacker | None:
+        """None where the SDK would refuse the packet (over its 1024-byte buffer): its route then fails as it did."""
+        try:
+            packer = protocol.SyncWritePacker(reg.address, reg.size_bytes, self.ids, reg.signed)
+        except ValueError:
+            return None
+        return packer if packer.size <= sdk.TXPACKET_MAX_LEN else None
+
+    def _send(self, packet: bytes) -> int:
+        """What the SDK's txPacket does with a finished packet: refuse a busy port, drop stale input, write."""
+        port = self.port
+        if port.is_using:
+            return sdk.COMM_PORT_BUSY
+        port.is_using = True
+        port.clearPort()
+        return sdk.COMM_SUCCESS if port.writePort(packet) == len(packet) else sdk.COMM_TX_FAIL
+
+    def _register(self, item: Item) -> tables.Register:
         """The item's register; every supported model keeps the tick-loop items at one address.
 
         Present Current (126) is Present Load on the XL430: the same two bytes, another unit.
         """
-        table = CONTROL_TABLES[self.rig.joints[0].servo.model.name]
-        if item == Item.PRESENT_CURRENT and item not in table:
-            item = Item.PRESENT_LOAD
-        return table[item]
+        reg = self._registers.get(item)
+        if reg is None:
+            table = CONTROL_TABLES[self.rig.joints[0].servo.model.name]
+            reg = self._registers[item] = table[Item.PRESENT_LOAD if item == Item.PRESENT_CURRENT
+                                                and item not in table else item]
+        return reg
 
     # --- lifecycle -------------------------------------------------------------------
     def open(self) -> None:
         self._read_groups: dict[Item, sdk.GroupSyncRead] = {}
+        self._group_reads: dict[tuple[Item, bool], _GroupRead | None] = {}
+        self._packers: dict[Item, protocol.SyncWritePacker | None] = {}
         self.port = _QuietPort(self.port_path)
         latency = latency_timer_ms(self.port_path)
         if latency is not None:
@@ -301,24 +435,44 @@ class DynamixelBackend(Backend):
             self.port = None
 
     # --- the tick ---------------------------------------------------------------------
-    def _read_item(self, item: Item, fast: bool) -> tuple[np.ndarray, np.ndarray]:
-        """Values (J,) and a mask (J,) of the servos that answered."""
+    def _read_item(self, item: Item, fast: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """Values (J,) and a mask (J,) of the servos that answered; None: all of them, in one read."""
         reg = self._register(item)
+        group = self._group(item, reg)
+        # A read that fails before the SDK's rxPacket runs (a write error) would leave the last read's
+        # data available: not this tick's.
+        group.last_result = False
+        plan = self._group_read_plan(item, reg, fast) if self.fast_path else None
+        if plan is not None:
+            result = self._call(self._group_read, plan, group)
+            if isinstance(result, np.ndarray):
+                return result, None
+        elif fast:
+            self._forget(group)
+            result = self._call(group.fastSyncRead)
+        else:
+            result = self._call(group.txRxPacket)
+        return self._sdk_values(group, reg, fast, result)
+
+    def _group(self, item: Item, reg) -> sdk.GroupSyncRead:
         group = self._read_groups.get(item)
         if group is None:
             group = self._read_groups[item] = sdk.GroupSyncRead(self.port, self.packets, reg.address, reg.size_bytes)
             for servo_id in self.ids:
                 group.addParam(servo_id)
-        result = self._call(group.fastSyncRead if fast else group.txRxPacket)
+        return group
+
+    def _sdk_values(self, group: sdk.GroupSyncRead, reg, fast: bool, result) -> tuple[np.ndarray, np.ndarray | None]:
+        """`_read_item`'s answer from what the SDK's group read left in `group`."""
         if fast and result == sdk.COMM_SUCCESS:  # every servo's block came: decode them at once
             raw = b"".join(bytes(group.data_dict[servo_id]) for servo_id in self.ids)
             if len(raw) == len(self.ids) * reg.size_bytes:
                 kind = f"<{'i' if reg.signed else 'u'}{reg.size_bytes}"
-                return np.frombuffer(raw, dtype=kind).astype(float), np.ones(len(self.ids), dtype=bool)
+                return np.frombuffer(raw, dtype=kind).astype(float), None
         values = np.zeros(len(self.ids))
         ok = np.zeros(len(self.ids), dtype=bool)
         for j, servo_id in enumerate(self.ids):
-            # A failed fast read leaves no trustworthy data; a plain one keeps the servos read before the failure.
+            # A failed fast read leaves no trustworthy data; a failed plain one none available (last_result).
             if not group.isAvailable(servo_id, reg.address, reg.size_bytes) or (fast and result != sdk.COMM_SUCCESS):
                 continue
             try:  # the SDK keeps a short reply's data as it came: getData then indexes past its end
@@ -330,6 +484,47 @@ class DynamixelBackend(Backend):
             values[j], ok[j] = raw, True
         return values, ok
 
+    def _forget(self, group: sdk.GroupSyncRead) -> None:
+        # fastSyncRead fills data_dict by the IDs in the reply: one that named a servo twice would leave
+        # another with the last tick's data, taken for new. Emptied, that servo is read on its own.
+        for servo_id in self.ids:
+            group.data_dict[servo_id] = []
+
+    def _group_read_plan(self, item: Item, reg, fast: bool) -> _GroupRead | None:
+        """The item's (Fast) Sync Read, laid out once; None where the SDK's buffers (1024 bytes) refuse
+        it (its own route then fails as it always did)."""
+        key = (item, fast)
+        if key not in self._group_reads:
+            self._group_reads[key] = None
+            try:
+                request = (protocol.fast_sync_read if fast else protocol.sync_read)(reg.address, reg.size_bytes,
+                                                                                     self.ids)
+                layout = protocol.FastSyncReadStatus if fast else protocol.SyncReadStatuses
+                reply = layout(reg.size_bytes, self.ids, reg.signed)
+            except ValueError:
+                return None
+            length_field = reply.size - 7  # all but header, ID and LEN: what rxPacket holds to its maximum
+            if len(request) <= sdk.TXPACKET_MAX_LEN and (not fast or length_field <= sdk.RXPACKET_MAX_LEN):
+                self._group_reads[key] = _GroupRead(fast, request, reply, (11 + reg.size_bytes) * len(self.ids))
+        return self._group_reads[key]
+
+    def _group_read(self, plan: _GroupRead, group: sdk.GroupSyncRead):
+        """GroupSyncRead's fastSyncRead or txRxPacket, reading the reply in one go: values (J,) float when it
+        came whole and right, else the SDK's result for the same bytes (its parser reads them again)."""
+        result = self._send(plan.request)
+        if result != sdk.COMM_SUCCESS:
+            return result
+        self.port.setPacketTimeout(plan.timeout_bytes)  # as syncReadTx: from the end of the write
+        raw = self.port.read_packets(plan.reply.size, plan.reply.heads)
+        try:
+            return np.array(plan.reply.unpack(raw)[1], dtype=float)  # ERR bytes ignored, as the SDK does
+        except protocol.ProtocolError:
+            self.port.unread(raw)
+        if plan.fast:
+            self._forget(group)
+            return group.fastSyncReadRxPacket()
+        return group.rxPacket()
+
     def _read_one(self, j: int, item: Item) -> float | None:
         """One servo's item by a plain read: finds out who is silent when a group read fails."""
         reg = self._register(item)
@@ -339,10 +534,15 @@ class DynamixelBackend(Backend):
         return float(int.from_bytes(bytes(out[0]), "little", signed=reg.signed))
 
     def _read_positions(self, strict: bool = False) -> np.ndarray:
-        ticks = self._present_ticks.copy()
         fast = self._use_fast_read
         values, ok = self._read_item(Item.PRESENT_POSITION, fast)
-        group_ok = bool(ok.all())
+        if ok is None or ok.all():  # the group read came whole: the usual tick
+            if fast:
+                self._fast_failures = 0
+            if self._any_silent:
+                self._track_silence(self._all_answered)
+            return values
+        ticks = self._present_ticks.copy()
         ticks[ok] = values[ok]
         for j in np.flatnonzero(~ok):  # a group read failed: ask the silent ones one by one
             for attempt in range(TRIES):
@@ -350,9 +550,7 @@ class DynamixelBackend(Backend):
                 if value is not None:
                     ticks[j], ok[j] = value, True
                     break
-        if fast and group_ok:
-            self._fast_failures = 0
-        elif fast and ok.all():
+        if fast and ok.all():
             # Every servo answered on its own, so the failure was Fast Sync Read's (late packets, old firmware).
             self._fast_failures += 1
             if self._fast_failures >= FAST_READ_FAILURES:
@@ -366,10 +564,14 @@ class DynamixelBackend(Backend):
         return ticks
 
     def _track_silence(self, ok: np.ndarray) -> None:
+        if not self._any_silent and ok.all():
+            return  # nobody was silent and nobody is: every count stays 0
+        self._any_silent = True  # until counted again below (a fault may raise on the way)
         for j, joint in enumerate(self.joints):
             joint.silent_ticks = 0 if ok[j] else joint.silent_ticks + 1
             if joint.silent_ticks >= LOST_AFTER_TICKS and not joint.fault:
                 self._fault(j, f"servo {joint.id} stopped answering ({joint.silent_ticks} ticks)")
+        self._any_silent = any(joint.silent_ticks for joint in self.joints)
 
     def _fault(self, j: int, what: str) -> None:
         joint = self.joints[j]
@@ -383,6 +585,7 @@ class DynamixelBackend(Backend):
         item = SLOW_ITEMS[self._slow_index % len(SLOW_ITEMS)]
         self._slow_index += 1
         values, ok = self._read_item(item, fast=False)
+        ok = self._all_answered if ok is None else ok
         previous = self._slow.get(item, np.full(len(self.ids), np.nan))
         self._slow[item] = np.where(ok, values, previous)
         if item == Item.HARDWARE_ERROR_STATUS:
@@ -408,7 +611,7 @@ class DynamixelBackend(Backend):
     def write_goals(self, angles) -> None:
         ticks = self.map.to_ticks(angles)
         if self._goal_lo is not None:
-            ticks = np.clip(ticks, self._goal_lo, self._goal_hi)
+            ticks = np.minimum(np.maximum(ticks, self._goal_lo), self._goal_hi)  # np.clip, at half its overhead
         self._sync_write(Item.GOAL_POSITION, ticks)
 
     def hold(self) -> None:

@@ -15,7 +15,10 @@ Decoded packets are `InstructionPacket` and `StatusPacket`, with unstuffed ``par
 Used by the bus's tests and by the servo emulator (``sim/virtual_bus.py``): builders make
 instruction packets, ``parse_*`` read their parameters (raising `ParamError` with the
 status error a servo would answer), ``encode_status`` and the fast-read encoders make the
-replies, and `PacketParser` cuts a byte stream into packets.
+replies, and `PacketParser` cuts a byte stream into packets. The bus's tick uses the
+fixed-layout codecs: `SyncWritePacker` packs a Sync Write, `FastSyncReadStatus` and
+`SyncReadStatuses` check and cut the replies to a (Fast) Sync Read, `FixedLengthCRC` is
+their CRC.
 
 Spec: https://emanual.robotis.com/docs/en/dxl/protocol2/ (CRC: https://emanual.robotis.com/docs/en/dxl/crc/).
 """
@@ -43,6 +46,8 @@ __all__ = [
     "PARAM_PARSERS",
     "FactoryResetOption",
     "FastReadReply",
+    "FastSyncReadStatus",
+    "FixedLengthCRC",
     "FrameError",
     "Instruction",
     "InstructionPacket",
@@ -53,6 +58,8 @@ __all__ = [
     "Rejected",
     "StatusError",
     "StatusPacket",
+    "SyncReadStatuses",
+    "SyncWritePacker",
     "action",
     "bulk_read",
     "bulk_write",
@@ -296,6 +303,39 @@ def crc16(data: bytes, crc: int = 0) -> int:
     if n & 1:
         crc = ((crc << 8) ^ _CRC_TABLE[((crc >> 8) ^ data[n - 1]) & 0xFF]) & 0xFFFF
     return crc
+
+
+class FixedLengthCRC:
+    """`crc16` of messages of one length, from init 0, in 16 popcounts instead of a step a word.
+
+    The CRC is linear over GF(2) in the message's bits (init 0, no final XOR), so each of its 16 bits
+    is the parity of the message's bits under a mask: ``(int.from_bytes(msg, "big") & mask).bit_count()``.
+    For the fixed-size packets of a control loop: a 262-byte Fast Sync Read reply in 6 us, not 9.
+    """
+
+    def __init__(self, length: int):
+        if length < 1:
+            raise ValueError(f"message length {length}; must be at least 1")
+        self.length = length
+        # col[b]: CRC of a message whose only set bit is bit b of byte i, for i from the last byte back:
+        # one byte more of zeros after it each step. mask_bytes[k][i] gathers bit k of the 8 columns.
+        mask_bytes = [bytearray(length) for _ in range(16)]
+        col = [_CRC_TABLE[1 << b] for b in range(8)]
+        for i in range(length - 1, -1, -1):
+            for k in range(16):
+                mask_bytes[k][i] = sum(((c >> k) & 1) << b for b, c in enumerate(col))
+            col = [((c << 8) ^ _CRC_TABLE[c >> 8]) & 0xFFFF for c in col]
+        self._masks = tuple((int.from_bytes(m, "big"), 1 << k) for k, m in enumerate(mask_bytes))
+
+    def __call__(self, data: bytes) -> int:
+        if len(data) != self.length:
+            raise ValueError(f"message of {len(data)} bytes; this CRC takes {self.length}")
+        bits = int.from_bytes(data, "big")
+        crc = 0
+        for mask, bit in self._masks:
+            if (bits & mask).bit_count() & 1:
+                crc |= bit
+        return crc
 
 
 def stuff(body: bytes) -> bytes:
@@ -631,6 +671,142 @@ def decode_fast_bulk_read_status(packet: StatusPacket | bytes, data_lengths: Seq
                                  verify_block_crcs: bool = True) -> list[FastReadReply]:
     """As `decode_fast_sync_read_status`; data_lengths : each request's length, in order."""
     return _decode_fast_read(packet, list(data_lengths), None, verify_block_crcs)
+
+
+# --- Fixed-layout packets of a control loop -----------------------------------------------------
+# A control loop sends the same Sync Write and (Fast) Sync Reads to the same servos every tick: their
+# layout is worked out once, and a tick costs a struct call and the CRCs, not a packet build or parse.
+_VALUE_FORMATS = {(1, False): "B", (1, True): "b", (2, False): "H", (2, True): "h", (4, False): "I", (4, True): "i"}
+
+
+def _value_format(length: int, signed: bool) -> str:
+    try:
+        return _VALUE_FORMATS[length, bool(signed)]
+    except KeyError:
+        raise ValueError(f"a fixed-layout packet carries 1, 2 or 4-byte values, not {length}") from None
+
+
+class SyncWritePacker:
+    """Sync Write packets of one register to fixed servos (ids : in packet order), ``size`` bytes each.
+
+    ``pack(values)`` (ints, in ids order) is ``sync_write(address, length, {id: value bytes})`` with
+    ``value.to_bytes(length, "little", signed=signed)``, never byte-stuffed: dynamixel-sdk sends it so,
+    and registers whose values cannot hold ``FF FF FD`` (positions, flags) need none. Raises
+    struct.error for a value that is not an int or does not fit, ValueError for a wrong count.
+    """
+
+    def __init__(self, address: int, length: int, ids: Sequence[int], signed: bool = False):
+        ids = list(ids)
+        _check_ids(ids)
+        _check_u16("address", address)
+        fmt = _value_format(length, signed)
+        packet_length = 7 + len(ids) * (1 + length)  # INST, address, length, (ID + data) per servo, CRC
+        if packet_length > MAX_LENGTH_FIELD:
+            raise ValueError(f"sync write too long: LEN {packet_length} > {MAX_LENGTH_FIELD}")
+        self.ids = tuple(ids)
+        self.head = (HEADER + bytes([BROADCAST_ID]) + _u16(packet_length) + bytes([Instruction.SYNC_WRITE])
+                     + _u16(address) + _u16(length))
+        self._blocks = struct.Struct("<" + ("B" + fmt) * len(ids))
+        self.size = len(self.head) + self._blocks.size + _CRC_LEN
+        # Linearity: CRC(head + blocks) = CRC(head + zeros) ^ CRC(blocks), the zeros as long as the blocks.
+        self._head_crc = crc16(self.head + bytes(self._blocks.size))
+        self._blocks_crc = FixedLengthCRC(self._blocks.size)
+        self._args = [0] * (2 * len(ids))  # ID, value, ID, value ...: the IDs set once
+        self._args[0::2] = ids
+
+    def pack(self, values: Sequence[int]) -> bytes:
+        args = self._args.copy()
+        args[1::2] = values
+        blocks = self._blocks.pack(*args)
+        return self.head + blocks + _U16.pack(self._head_crc ^ self._blocks_crc(blocks))
+
+
+class FastSyncReadStatus:
+    """The status packet that answers ``fast_sync_read(address, length, ids)`` when every servo answers.
+
+    ``size`` bytes starting with ``head`` (header, ID 0xFE, LEN, INST 0x55); then per servo, in ids
+    order, ERR, ID, ``length`` data bytes and a running CRC, the last one the packet's CRC (see
+    `encode_fast_read_status_blocks`). ``unpack(raw)`` checks and cuts such a packet in one struct call.
+    """
+
+    def __init__(self, length: int, ids: Sequence[int], signed: bool = False):
+        ids = list(ids)
+        _check_ids(ids)
+        fmt = _value_format(length, signed)
+        packet_length = 1 + len(ids) * (length + 4)  # INST, then (ERR ID DATA CRC) per servo
+        if packet_length > MAX_LENGTH_FIELD:
+            raise ValueError(f"fast sync read status too long: LEN {packet_length} > {MAX_LENGTH_FIELD}")
+        self.ids = tuple(ids)
+        self.size = _PREFIX_LEN + packet_length
+        self.head = HEADER + bytes([BROADCAST_ID]) + _u16(packet_length) + bytes([Instruction.STATUS])
+        self.heads = ((0, self.head),)  # (offset, bytes) as `SyncReadStatuses.heads`
+        self._fields = struct.Struct(f"<{len(self.head)}x" + ("BB" + fmt + "H") * len(ids))
+        self._crc = FixedLengthCRC(self.size - _CRC_LEN)
+
+    def unpack(self, raw: bytes) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """(ERR bytes, values) in ids order, values as the register's ints.
+
+        Raises FrameError for anything but this packet whole with its CRC right (reason HEADER: it
+        starts otherwise, TRUNCATED: shorter, CRC), ProtocolError when its blocks carry other IDs.
+        """
+        if not raw.startswith(self.head):
+            raise FrameError(f"not this fast sync read status: starts {bytes(raw[:8]).hex(' ')}", RejectReason.HEADER)
+        if len(raw) != self.size:
+            raise FrameError(f"fast sync read status of {len(raw)} bytes, expected {self.size}",
+                             RejectReason.TRUNCATED if len(raw) < self.size else RejectReason.LENGTH)
+        fields = self._fields.unpack(raw)
+        want = self._crc(raw[:-_CRC_LEN])
+        if fields[-1] != want:
+            raise FrameError(f"CRC {fields[-1]:#06x}, expected {want:#06x}", RejectReason.CRC)
+        if fields[1::4] != self.ids:
+            raise ProtocolError(f"fast sync read status from servos {list(fields[1::4])}, asked {list(self.ids)}")
+        return fields[0::4], fields[2::4]
+
+
+class SyncReadStatuses:
+    """The status packets that answer ``sync_read(address, length, ids)`` when every servo answers with
+    its data: one per servo in ids order, each ``encode_status(id, ERR, data)``, 11 + length bytes.
+
+    ``size`` bytes in all; ``heads`` : (offset, first 8 bytes: header, ID, LEN, INST) of each packet.
+    A packet that needed byte stuffing is longer, so not of this train. ``unpack(raw)`` checks and
+    cuts a train in one struct call and a CRC a packet.
+    """
+
+    def __init__(self, length: int, ids: Sequence[int], signed: bool = False):
+        ids = list(ids)
+        _check_ids(ids)
+        fmt = _value_format(length, signed)
+        self.ids = tuple(ids)
+        self._packet = _PREFIX_LEN + MIN_STATUS_LENGTH + length
+        self.size = self._packet * len(ids)
+        self.heads = tuple((k * self._packet, HEADER + bytes([id]) + _u16(MIN_STATUS_LENGTH + length)
+                            + bytes([Instruction.STATUS])) for k, id in enumerate(ids))
+        self._head_bytes = tuple(head for _, head in self.heads)
+        self._head_crcs = tuple(crc16(head) for head in self._head_bytes)  # each CRC runs on from here
+        self._fields = struct.Struct("<" + ("8sB" + fmt + "H") * len(ids))  # head, ERR, value, CRC
+
+    def unpack(self, raw: bytes) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """(ERR bytes, values) in ids order, values as the register's ints.
+
+        Raises FrameError for anything but this train whole with every CRC right (reason TRUNCATED:
+        shorter, LENGTH: longer, HEADER: a packet from another servo or of another length, CRC).
+        """
+        if len(raw) != self.size:
+            raise FrameError(f"sync read replies of {len(raw)} bytes, expected {self.size}",
+                             RejectReason.TRUNCATED if len(raw) < self.size else RejectReason.LENGTH)
+        fields = self._fields.unpack(raw)
+        if fields[0::4] != self._head_bytes:
+            k = next(k for k, head in enumerate(fields[0::4]) if head != self._head_bytes[k])
+            raise FrameError(f"reply {k} starts {fields[4 * k].hex(' ')}, expected {self._head_bytes[k].hex(' ')}",
+                             RejectReason.HEADER)
+        step, table = self._packet, _CRC_TABLE
+        for k, (got, crc) in enumerate(zip(fields[3::4], self._head_crcs)):
+            for byte in raw[k * step + 8:(k + 1) * step - _CRC_LEN]:  # ERR and data: crc16's loop, inline
+                crc = ((crc << 8) ^ table[((crc >> 8) ^ byte) & 0xFF]) & 0xFFFF
+            if got != crc:
+                raise FrameError(f"reply of servo {self.ids[k]}: CRC {got:#06x}, expected {crc:#06x}",
+                                 RejectReason.CRC)
+        return fields[1::4], fields[2::4]
 
 
 # --- Decoding one frame -------------------------------------------------------------------------
