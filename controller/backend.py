@@ -126,6 +126,20 @@ class Backend(abc.ABC):
         self.close()
 
 
+class PerJointTorque:
+    """``torque_on`` / ``torque_mask`` for a backend that keeps ``_torque``, (J,) bool, itself."""
+
+    _torque: np.ndarray
+
+    @property
+    def torque_on(self) -> bool:
+        return bool(self._torque.all())
+
+    @property
+    def torque_mask(self) -> np.ndarray:
+        return self._torque.copy()
+
+
 def joint_mask(joints, n_joints: int) -> np.ndarray:
     """A (J,) bool mask from a mask or from joint indices; ValueError on a wrong shape or index."""
     arr = np.asarray(joints)
@@ -141,7 +155,7 @@ def joint_mask(joints, n_joints: int) -> np.ndarray:
     return mask
 
 
-class DryBackend(Backend):
+class DryBackend(PerJointTorque, Backend):
     """No hardware: every goal is reached at once. Records what it was told, for tests and logs."""
 
     name = "dry"
@@ -152,14 +166,6 @@ class DryBackend(Backend):
         self._torque = np.zeros(rig.n_joints, dtype=bool)
         self.events: list[str] = []
         self.goals_written = 0
-
-    @property
-    def torque_on(self) -> bool:
-        return bool(self._torque.all())
-
-    @property
-    def torque_mask(self) -> np.ndarray:
-        return self._torque.copy()
 
     def open(self) -> None:
         self._torque[:] = True

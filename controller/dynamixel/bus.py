@@ -70,7 +70,7 @@ import serial
 
 from kinematics import Rig
 
-from ..backend import Backend, BackendError, ServoState, joint_mask
+from ..backend import Backend, BackendError, PerJointTorque, ServoState, joint_mask
 from ..servo_map import ServoMap
 from . import protocol, tables
 from .tables import CONTROL_TABLES, HardwareError, Item, OperatingMode
@@ -214,7 +214,7 @@ class _Joint:
     fault: str = ""
 
 
-class DynamixelBackend(Backend):
+class DynamixelBackend(PerJointTorque, Backend):
     """Real servos on a serial port. `port` / `baudrate` override the rig's `bus:`."""
 
     name = "dynamixel"
@@ -242,14 +242,6 @@ class DynamixelBackend(Backend):
         self._slow: dict[Item, np.ndarray] = {}
         self._torque = np.zeros(rig.n_joints, dtype=bool)
         self._goal_lo = self._goal_hi = None  # the Min/Max Position Limits written at open, ticks (J,)
-
-    @property
-    def torque_on(self) -> bool:
-        return bool(self._torque.all())
-
-    @property
-    def torque_mask(self) -> np.ndarray:
-        return self._torque.copy()
 
     # --- transactions ---------------------------------------------------------------
     def _call(self, fn, *args):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from controller.backend import BackendError, DryBackend, joint_mask
+from controller.backend import Backend, BackendError, DryBackend, joint_mask
 from controller.dynamixel.tables import Item
 from controller.live import LiveController
 from controller.player import MonotonicClock
@@ -85,7 +85,7 @@ def test_live_teach_on_mock_follows_the_hand_then_holds():
 
 def test_backends_without_per_joint_torque_refuse_a_partial_mask():
     class AllOrNothing(DryBackend):
-        torque = DryBackend.__mro__[1].torque  # the Backend default
+        torque = Backend.torque  # the contract's default
 
     rig = load_rig(ARM3)
     b = AllOrNothing(rig)
