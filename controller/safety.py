@@ -237,6 +237,7 @@ class Limiter:
         kappa = _ROUNDING_ULPS * np.finfo(np.float64).eps * (scale + limits.max_speed * dt)
         kappa = np.minimum(kappa, 0.25 * hs)
         self._brake_slope = _readonly(np.broadcast_to(0.5 * hs - kappa, (3, n)).copy())
+        self._ulp_slack = float(_ROUNDING_ULPS * np.finfo(np.float64).eps * (scale + float(limits.max_speed.max()) * dt))
         # Scratch buffers and their row views, made once: the per-tick code allocates little.
         self._pp = np.empty((2, n))
         self._ends = np.empty((2, n))
@@ -372,6 +373,10 @@ class Limiter:
         w0, w1 = self._w_rows
         np.maximum(cmd, w0, out=cmd)
         np.minimum(cmd, w1, out=cmd)
+        # W can put a command some ulps past a range end (its bounds are sums that round); only
+        # there, and only by rounding's size, does the range win: a command is never outside it.
+        np.minimum(cmd, np.where(cmd - self._upper <= self._ulp_slack, self._upper, cmd), out=cmd)
+        np.maximum(cmd, np.where(self._lower - cmd <= self._ulp_slack, self._lower, cmd), out=cmd)
         self._s = cmd - p
         self._p = cmd
         self._tgt = tgt

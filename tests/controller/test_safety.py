@@ -459,3 +459,16 @@ def test_limits_validate_their_fields():
         limits.lower[0] = 5.0
     with pytest.raises(ValueError, match="dt"):
         Limiter(limits, 0.0, [0.5])
+
+
+def test_a_command_never_rounds_past_a_range_end():
+    # Found by hypothesis: the acceleration window's bounds are sums that round, and put a command
+    # 2e-16 past an upper limit of 0.99999 (tick 16 of this run).
+    limits = Limits(lower=np.zeros(4), upper=np.array([0.99999, 1.0, 1.0, 1.0]),
+                    max_speed=np.array([5.0, 1, 1, 1]), max_accel=np.array([179.875, 1, 1, 1]))
+    rng = np.random.default_rng(41877)
+    p0, v0 = feasible_state(rng, limits)
+    targets = wild_targets(rng, limits, 20)
+    cmds = run(Limiter(limits, 0.02, p0, v0), targets)
+    assert (cmds >= limits.lower).all() and (cmds <= limits.upper).all()
+    assert check_commands(cmds, limits, 0.02, p0, v0) == []
