@@ -63,7 +63,7 @@ def _latencies(ctl, backend, sent: list[tuple[float, float]]) -> np.ndarray:
     steered, written = steered[:n], written[:n]
     out = []
     for t_sent, target in sent:
-        # OSC floats are float32: compare at their precision, not at float64's.
+        # OSC floats are float32: compare at their precision (slider steps are 1.7e-3 rad apart).
         hit = np.flatnonzero((written > t_sent) & (np.abs(steered - target) < 1e-6))
         if len(hit):
             out.append(written[hit[0]] - t_sent)
@@ -145,25 +145,11 @@ def slider_latency() -> np.ndarray | None:
             time.sleep(0.2)
             browser.close()
         ctl.shutdown()
-        return _latencies_rounded(ctl, backend, sent)
+        return _latencies(ctl, backend, [(t, math.radians(deg)) for t, deg in sent])
     finally:
         if desk is not None:
             desk.close()
         ctl.close()
-
-
-def _latencies_rounded(ctl, backend, sent) -> np.ndarray:
-    """As `_latencies` for the slider, whose values are degrees in 0.1 steps: (t_sent, deg) pairs."""
-    steered = np.round(np.degrees(np.array(ctl.steered)), 1)
-    written = np.array(backend.written)
-    n = min(len(steered), len(written))
-    steered, written = steered[:n], written[:n]
-    out = []
-    for t_sent, deg in sent:
-        hit = np.flatnonzero((written > t_sent) & (steered == deg))
-        if len(hit):
-            out.append(written[hit[0]] - t_sent)
-    return np.array(out)
 
 
 def bare_viser_latency(moves: int = 200) -> np.ndarray | None:
