@@ -27,9 +27,9 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from .backend import Backend, BackendError, ServoState
-from .safety import Limiter, Limits, soft_start, stopping_distance
-from .show import Show
+from controller.backend import Backend, BackendError, ServoState
+from controller.safety import Limiter, Limits, soft_start, stopping_distance
+from controller.show import Show
 
 log = logging.getLogger(__name__)
 

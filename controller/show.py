@@ -24,7 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from kinematics import ConfigError, Rig, load_rig
 from kinematics.config import load_yaml, pydantic_problems
 
-from .interpolate import Interp, Track, ease_handles, sample
+from controller.interpolate import Interp, Track, ease_handles, sample
 
 InterpName = Literal["step", "linear", "cubic", "bezier", "min_jerk"]
 EaseName = Literal["in", "out", "in_out"]

@@ -3,7 +3,7 @@
 `import sim` is light: mujoco is imported by the functions that need it.
 """
 
-from .model import build_model, build_spec, to_mjcf
-from .virtual_bus import VirtualBus
+from sim.model import build_model, build_spec, to_mjcf
+from sim.virtual_bus import VirtualBus
 
 __all__ = ["VirtualBus", "build_model", "build_spec", "to_mjcf"]

@@ -24,7 +24,7 @@ import numpy as np
 from controller.backend import Backend, BackendError, ServoState, joint_mask
 from kinematics import Rig
 
-from .model import build_model, ensure_headless_gl
+from sim.model import build_model, ensure_headless_gl
 
 #: A target time within this fraction of a step of a step boundary counts as that boundary
 #: (``0.03 / 0.002`` is 15 steps, not 16 because of rounding).

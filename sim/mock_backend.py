@@ -14,7 +14,7 @@ from __future__ import annotations
 from controller.dynamixel.bus import DynamixelBackend
 from kinematics import Rig
 
-from .virtual_bus import VirtualBus
+from sim.virtual_bus import VirtualBus
 
 
 class MockBackend(DynamixelBackend):
@@ -31,7 +31,7 @@ class MockBackend(DynamixelBackend):
         super().__init__(rig, port="(virtual bus not started)")
         self.physics = bool(physics)
         if self.physics and bus_options.get("motion") is None:
-            from .mujoco_motion import MujocoMotion
+            from sim.mujoco_motion import MujocoMotion
 
             bus_options["motion"] = MujocoMotion(rig)
         self.motion = bus_options.get("motion")  # the factory the emulator runs; None: ProfileMotion

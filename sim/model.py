@@ -1,7 +1,7 @@
 """The MuJoCo model of a rig: one body per bone, one hinge per joint, one position actuator per servo.
 
 Form: `build_spec(rig) -> mujoco.MjSpec`, `build_model(rig) -> mujoco.MjModel`, `to_mjcf(rig) -> str`, each
-with ``visual_shell=True`` (see "Shell" below).
+each taking an optional shell (see "Shell" below).
 The tree is walked with MjSpec (``add_body``, ``add_joint``, ``add_geom``, ``add_actuator``, ``compile``;
 mujoco ``python/mujoco/specs_test.py``), and every element's ``info`` names the bone and the rig file,
 so a compile error points at the rig.
@@ -28,15 +28,14 @@ Mass (per bone body):
 
 Servo model: see `servo_params`.
 
-Shell (``visual_shell=True`` and the rig has a ``shell:`` block): the puppet's skin as a MuJoCo ``<skin>``
-named `SHELL_SKIN`, so ``puppetrig sim export`` shows it in MuJoCo's viewer. Its vertices, faces and bone
-weights are `skin_preview.shell.shell_for(rig)` (rest pose, world coordinates); bone ``b``'s binding is its
+Shell (a ``shell`` given): the puppet's skin as a MuJoCo ``<skin>`` named `SHELL_SKIN`, so ``puppetrig sim
+export`` shows it in MuJoCo's viewer. The shell comes in as arrays (`ShellArrays`: vertices, faces and bone
+weights in the rest pose, world coordinates; the CLI passes `skin_preview.shell.shell_for(rig)`, so `sim`
+never imports `skin_preview`, as DESIGN.md's arrows say); bone ``b``'s binding is its
 body at rest (``bindpos`` / ``bindquat`` = ``rig.rest()[b]``), and MuJoCo deforms it by linear blend skinning
 (the preview's DQS is not MuJoCo's). A skin is visual only: it has no mass and never collides (it has no
 contype / conaffinity to set), so bodies, joints, actuators and the physics are those of the model
-without it. ``skin_preview`` is imported inside `_add_shell_skin` only: DESIGN.md lets ``sim`` import
-``kinematics`` and the servo tables, and this one lazy import is the added arrow (skin_preview itself
-imports only ``kinematics``). A rig without a shell pays nothing.
+without it. Without a shell nothing is added.
 """
 
 from __future__ import annotations
@@ -44,6 +43,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -163,13 +163,25 @@ def _import_mujoco():
     return mujoco
 
 
-def build_spec(rig: Rig, visual_shell: bool = True):
+class ShellArrays(Protocol):
+    """A skinned shell as plain arrays, rest pose, world coordinates (`skin_preview.shell.ShellMesh` is one).
+
+    vertices : (V, 3) float. faces : (F, 3) int. bone_indices : (V, K) int. bone_weights : (V, K) float,
+    each row summing to 1.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    bone_indices: np.ndarray
+    bone_weights: np.ndarray
+
+
+def build_spec(rig: Rig, shell: ShellArrays | None = None):
     """The rig as an uncompiled `mujoco.MjSpec` (see the module docstring for its form).
 
-    visual_shell : add the rig's shell as a visual skin when the rig has a ``shell:`` block.
+    shell : the rig's shell, added as a visual skin; None for none.
 
-    Raises `ConfigError` (one line) for a bone named ``world``, MuJoCo's name for the world body, and
-    for a shell that cannot be read (`skin_preview.shell.shell_for`'s message).
+    Raises `ConfigError` (one line) for a bone named ``world``, MuJoCo's name for the world body.
     """
     for bone in rig.bones:
         if bone.name == WORLD_BODY:
@@ -206,16 +218,13 @@ def build_spec(rig: Rig, visual_shell: bool = True):
 
     for joint in rig.joints:  # actuator i drives rig joint i
         _add_actuator(mujoco, spec, joint, where)
-    if visual_shell and rig.shell is not None:
-        _add_shell_skin(spec, rig)
+    if shell is not None:
+        _add_shell_skin(spec, rig, shell)
     return spec
 
 
-def _add_shell_skin(spec, rig: Rig) -> None:
-    """The rig's shell as a skin bound to the bone bodies with its skin weights (module docstring)."""
-    from skin_preview.shell import shell_for  # lazy: the one arrow from sim to skin_preview
-
-    shell = shell_for(rig)
+def _add_shell_skin(spec, rig: Rig, shell: ShellArrays) -> None:
+    """The shell as a skin bound to the bone bodies with its skin weights (module docstring)."""
     V, K = shell.bone_indices.shape
     # (bone, vertex, weight) of every nonzero influence, summed per pair and sorted by bone then vertex.
     used = shell.bone_weights.ravel() > 0.0
@@ -285,16 +294,16 @@ def _compile(spec, rig: Rig):
         raise ConfigError([f"{rig.path.name}: MuJoCo cannot build the model: {message}"]) from None
 
 
-def build_model(rig: Rig, visual_shell: bool = True):
-    """The compiled `mujoco.MjModel` of a rig (with its shell skin unless ``visual_shell=False``).
+def build_model(rig: Rig, shell: ShellArrays | None = None):
+    """The compiled `mujoco.MjModel` of a rig (with `shell` as a visual skin when given).
 
     Raises `ConfigError` (one line) when MuJoCo refuses it.
     """
-    return _compile(build_spec(rig, visual_shell), rig)
+    return _compile(build_spec(rig, shell), rig)
 
 
-def to_mjcf(rig: Rig, visual_shell: bool = True) -> str:
-    """The rig's model as MJCF XML text (``MjSpec.to_xml`` of the compiled spec)."""
-    spec = build_spec(rig, visual_shell)
+def to_mjcf(rig: Rig, shell: ShellArrays | None = None) -> str:
+    """The rig's model as MJCF XML text (``MjSpec.to_xml`` of the compiled spec), with `shell` when given."""
+    spec = build_spec(rig, shell)
     _compile(spec, rig)
     return spec.to_xml()

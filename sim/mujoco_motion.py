@@ -60,10 +60,10 @@ from controller.dynamixel.tables import (
     Item,
     OperatingMode,
 )
-from controller.servo_map import ServoMap
+from controller.dynamixel.servo_map import ServoMap
 from kinematics import Rig
 
-from .servo_emulator import POSITION_MODES, EmulatedServo, ServoBank, trapezoid_step
+from sim.servo_emulator import POSITION_MODES, EmulatedServo, ServoBank, trapezoid_step
 
 __all__ = ["MAX_CATCH_UP_S", "STALL_CURRENT_A", "MujocoMotion", "MujocoServos", "current_per_nm"]
 
@@ -138,14 +138,14 @@ class MujocoServos:
     """
 
     def __init__(self, rig: Rig, bank: ServoBank):
-        from .model import build_model, ensure_headless_gl
+        from sim.model import build_model, ensure_headless_gl
 
         ensure_headless_gl()
         import mujoco
 
         self._mujoco = mujoco
         self.rig = rig
-        self.model = model = build_model(rig, visual_shell=False)
+        self.model = model = build_model(rig)
         self.data = data = mujoco.MjData(model)
         self.timestep_s = float(model.opt.timestep)
         joint_ids = np.array([model.joint(j.name).id for j in rig.joints], dtype=int)

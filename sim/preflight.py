@@ -19,8 +19,8 @@ import numpy as np
 from controller.player import Player, PlayOptions, SimulatedClock
 from controller.show import Show
 
-from .backend import SimBackend
-from .model import bone_radius
+from sim.backend import SimBackend
+from sim.model import bone_radius
 
 SATURATION_FRACTION = 0.99  # an actuator this close to its force limit counts as saturated
 CONTACT_SLACK_M = 1e-4      # capsules closer than r1 + r2 - this touch (ignores grazing rounding)

@@ -4,8 +4,8 @@ Plain numpy arrays throughout (see each module's data form). Imports stay light:
 imported only by :func:`load_mesh` when a mesh file is read.
 """
 
-from .shells import load_mesh, tube
-from .skinning import skin
-from .weights import blend_weights, load_weights, nearest_weights, save_weights
+from skin_preview.meshes import load_mesh, tube
+from skin_preview.skinning import skin
+from skin_preview.weights import blend_weights, load_weights, nearest_weights, save_weights
 
 __all__ = ["blend_weights", "load_mesh", "load_weights", "nearest_weights", "save_weights", "skin", "tube"]

@@ -625,7 +625,7 @@ def bone_dualquats(rest, posed, atol: float) -> tuple[np.ndarray, np.ndarray]:
         from kinematics.dualquat import dq_from_rt_impl
         from kinematics.quat import quat_from_matrix_impl
 
-        from .skinning import skinning_transforms
+        from skin_preview.skinning import skinning_transforms
 
         R, t = skinning_transforms(rest, posed)
         bone_dq = dq_from_rt_impl(quat_from_matrix_impl(R), t)
@@ -644,7 +644,7 @@ def bone_affines(rest, posed, atol: float) -> np.ndarray:
     rest, posed = _as_frames(rest, posed)
     F, B = posed.shape[:2]
     if not HAVE_NUMBA:
-        from .skinning import skinning_transforms
+        from skin_preview.skinning import skinning_transforms
 
         R, t = skinning_transforms(rest, posed)
         return np.concatenate([R, t[..., None]], axis=-1).reshape(F, B, 12)
@@ -783,7 +783,7 @@ def lbs(affine, idx, w, vertices, normals=None, *, zero_sum: float = 1e-12, sum_
 
 def _numpy_frames(method: str, per_bone: np.ndarray, idx, w, vertices, normals, sum_atol: float = 1e-12):
     """skin_preview.skinning's numpy route, frame by frame (imported here: skinning imports this module)."""
-    from .skinning import _skin_frame_blended
+    from skin_preview.skinning import _skin_frame_blended
 
     idx = np.asarray(idx, dtype=np.intp)
     w = np.asarray(w, dtype=np.float64)

@@ -47,9 +47,9 @@ import numpy as np
 from kinematics import ConfigError, Rig
 from kinematics.quat import quat_from_matrix_impl
 
-from .shell import ShellMesh
-from .skinning import skin
-from .weights import bone_distances
+from skin_preview.shell import ShellMesh
+from skin_preview.skinning import skin
+from skin_preview.weights import bone_distances
 
 __all__ = [
     "CAMERA_AZIMUTH_DEG", "CAMERA_ELEVATION_DEG", "FOVY_DEG", "FRAME_MARGIN", "SHELL_RGB",

@@ -45,8 +45,8 @@ import numpy as np
 
 from kinematics import Rig
 
-from .shell import ShellMesh
-from .skinning import skin
+from skin_preview.shell import ShellMesh
+from skin_preview.skinning import skin
 
 __all__ = ["BAND_HALF_WIDTH", "BAND_RADIUS", "BAND_SLICES", "ArtifactRow", "artifact_report", "artifact_rows",
            "artifact_table", "closed", "enclosed_volume"]

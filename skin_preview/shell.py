@@ -31,9 +31,9 @@ import numpy as np
 from kinematics import ConfigError, Rig
 from kinematics.arrays import readonly
 
-from .shells import load_mesh, tube
-from .skinning import skin
-from .weights import blend_weights, load_weights, nearest_weights
+from skin_preview.meshes import load_mesh, tube
+from skin_preview.skinning import skin
+from skin_preview.weights import blend_weights, load_weights, nearest_weights
 
 __all__ = ["INFLUENCES", "WEIGHT_METHODS", "ShellMesh", "deform", "shell_for", "weights_path"]
 

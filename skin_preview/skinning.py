@@ -64,7 +64,7 @@ from kinematics.dualquat import (
 )
 from kinematics.quat import MIN_NORM, ORTHONORMAL_ATOL, check_rotation_matrix, quat_from_matrix_impl
 
-from . import kernels
+from skin_preview import kernels
 
 __all__ = [
     "BACKENDS",

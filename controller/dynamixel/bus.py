@@ -70,10 +70,10 @@ import serial
 
 from kinematics import Rig
 
-from ..backend import Backend, BackendError, PerJointTorque, ServoState, joint_mask
-from ..servo_map import ServoMap
-from . import protocol, tables
-from .tables import CONTROL_TABLES, HardwareError, Item, OperatingMode
+from controller.backend import Backend, BackendError, PerJointTorque, ServoState, joint_mask
+from controller.dynamixel.servo_map import ServoMap
+from controller.dynamixel import protocol, tables
+from controller.dynamixel.tables import CONTROL_TABLES, HardwareError, Item, OperatingMode
 
 log = logging.getLogger(__name__)
 

@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 
-from controller.desk import Desk
-from controller.live import LiveController
-from controller.live_inputs import OscInput
+from controller.live.desk import Desk
+from controller.live.controller import LiveController
+from controller.live.inputs import OscInput
 from controller.player import MonotonicClock
 from kinematics import load_rig
 from sim.mock_backend import MockBackend

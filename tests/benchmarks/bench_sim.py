@@ -12,10 +12,11 @@ import numpy as np
 
 from controller.dynamixel.tables import Item
 from controller.player import Player, SimulatedClock
-from controller.servo_map import ServoMap
+from controller.dynamixel.servo_map import ServoMap
 from controller.show import load_show
 from sim.backend import SimBackend
 from sim.model import build_model, ensure_headless_gl
+from skin_preview.shell import shell_for
 from sim.mujoco_motion import MujocoMotion
 from sim.servo_emulator import bank_from_models
 
@@ -32,10 +33,11 @@ EMULATOR_STEPS = 1000
 def run() -> list[tuple[str, str]]:
     show = load_show(BOW)
     rig = show.rig
-    with_shell = median_seconds(lambda: build_model(rig), repeat=7, warmup=1)
-    without = median_seconds(lambda: build_model(rig, visual_shell=False), repeat=7, warmup=1)
+    shell = shell_for(rig)
+    with_shell = median_seconds(lambda: build_model(rig, shell), repeat=7, warmup=1)
+    without = median_seconds(lambda: build_model(rig), repeat=7, warmup=1)
     rows = [(f"build_model, hero ({rig.n_bones} bones, {rig.n_joints} joints), with the shell skin", fmt(with_shell)),
-            ("build_model, hero, visual_shell=False", fmt(without))]
+            ("build_model, hero, no shell", fmt(without))]
     rows += _fast_play(show)
     rows += _mj_step(rig)
     rows += _emulator_step(rig)
@@ -60,7 +62,7 @@ def _mj_step(rig) -> list[tuple[str, str]]:
     ensure_headless_gl()
     import mujoco
 
-    model = build_model(rig, visual_shell=False)
+    model = build_model(rig)
     data = mujoco.MjData(model)
     data.ctrl[:] = 0.5 * (rig.lower + rig.upper)  # every joint moving and loaded
     t = median_seconds(lambda: mujoco.mj_step(model, data, MJ_STEPS), repeat=5, warmup=1)

@@ -14,16 +14,16 @@ import numpy as np
 import pytest
 
 from controller.backend import DryBackend
-from controller.calibrate import (DRY_RUN_SPEED_FRACTION, REACH_TOLERANCE_DEG, DryRunRefused, JointCalibration,
+from controller.calibration.calibrate import (DRY_RUN_SPEED_FRACTION, REACH_TOLERANCE_DEG, DryRunRefused, JointCalibration,
                                   backup_path, calibrate_joint, dry_run, read_raw_ticks, rig_from_text,
                                   update_rig_text, write_rig)
-from controller.calibrate_cli import calibrate_interactive, run_calibrate
+from controller.cli.calibrate import calibrate_interactive, run_calibrate
 from controller.dynamixel import protocol
 from controller.dynamixel.bus import DynamixelBackend
 from controller.dynamixel.tables import CONTROL_TABLES, Item
 from controller.player import SimulatedClock, limits_of
 from controller.safety import Limits, check_commands
-from controller.servo_map import ServoMap
+from controller.dynamixel.servo_map import ServoMap
 from kinematics import ConfigError, load_rig
 from kinematics.servos import SERVO_MODELS
 
@@ -402,7 +402,7 @@ def cli_args(rig_path, *, yes=False, no_dry_run=False, joints=("shoulder",)):
 
     argv = ["calibrate", str(rig_path), "--backend", "mock", *(a for j in joints for a in ("--joint", j))]
     argv += ["--yes"] * yes + ["--no-dry-run"] * no_dry_run
-    args = build_parser().parse_args(argv)
+    args = build_parser("calibrate").parse_args(argv)
     assert (args.yes, args.no_dry_run) == (yes, no_dry_run)
     return args
 

@@ -55,3 +55,53 @@ def test_check_show_flags_what_safety_will_slow(capsys):
 def test_fast_is_refused_for_servos_that_move_in_real_time(capsys):
     assert main(["play", str(ROOT / "configs" / "shows" / "wave.yaml"), "--backend", "mock", "--fast"]) == 2
     assert capsys.readouterr().err.startswith("--fast: only with --backend dry or sim")
+
+
+# --- commands are registered without importing their modules (issue 12) ------------------------------------
+
+#: What `puppetrig check` must not pay for: the physics, meshes, the desk, the JIT, the emulator, glTF, the SDK.
+HEAVY = ("mujoco", "trimesh", "viser", "numba", "pygltflib", "dynamixel_sdk", "sim", "skin_preview",
+         "controller.gltf", "controller.live", "controller.calibration", "controller.dynamixel.bus")
+
+
+def _modules_after(argv: list[str]) -> set[str]:
+    code = ("import sys; from controller.cli import main; status = main(sys.argv[1:]); "
+            "print('\\n'.join(sorted(sys.modules))); sys.exit(status)")
+    run = subprocess.run([sys.executable, "-c", code, *argv], cwd=ROOT, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    return set(run.stdout.split())
+
+
+@pytest.mark.parametrize("target", ["configs/rigs/arm3.yaml", "configs/shows/wave.yaml"])
+def test_check_imports_nothing_heavy(target):
+    modules = _modules_after(["check", target])
+    heavy = sorted(m for m in modules if any(m == h or m.startswith(h + ".") for h in HEAVY))
+    assert heavy == []
+    ours = {m for m in modules if m.split(".")[0] == "controller"}
+    assert ours <= {"controller", "controller.cli", "controller.cli.check", "controller.cli.show_report",
+                    "controller.show", "controller.interpolate"}, sorted(ours)
+
+
+def test_top_level_help_lists_every_command_importing_none():
+    from controller.cli import COMMANDS
+
+    code = ("import sys, contextlib, io; from controller.cli import main\n"
+            "out = io.StringIO()\n"
+            "with contextlib.redirect_stdout(out):\n"
+            "    try: main(['--help'])\n"
+            "    except SystemExit: pass\n"
+            "print(out.getvalue()); print('MODULES', ' '.join(sorted(sys.modules)))")
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    text, modules = run.stdout.split("MODULES")
+    listed = {line.split()[0] for line in text.splitlines() if line.startswith("    ") and line.strip()}
+    assert set(COMMANDS) <= listed
+    assert not [m for m in modules.split() if m.startswith("controller.cli.")]
+
+
+@pytest.mark.parametrize("command", ["check", "play", "preview", "weights", "live", "calibrate", "import", "scan",
+                                     "reboot", "emulate", "sim"])
+def test_every_command_has_its_own_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([command, "--help"])
+    assert exit_.value.code == 0
+    assert f"usage: puppetrig {command}" in capsys.readouterr().out

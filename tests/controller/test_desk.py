@@ -17,9 +17,9 @@ import pytest
 import yaml
 
 from controller.cli import main
-from controller.desk import Desk, joint_branches
+from controller.live.desk import Desk, joint_branches
 from controller.dynamixel.tables import Item
-from controller.live import LiveController
+from controller.live.controller import LiveController
 from controller.player import MonotonicClock, limits_of
 from controller.safety import check_commands
 from controller.show import load_show

@@ -15,7 +15,7 @@ from controller.dynamixel.bus import DynamixelBackend, reboot
 from controller.dynamixel.tables import HardwareError, Item
 from controller.player import MonotonicClock, Player, PlayOptions, limits_of
 from controller.safety import check_commands
-from controller.servo_map import ServoMap
+from controller.dynamixel.servo_map import ServoMap
 from controller.show import load_show
 from kinematics import rig_from_dict
 from sim.virtual_bus import VirtualBus

@@ -18,8 +18,8 @@ import pytest
 pytest.importorskip("pygltflib")
 from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
 
-from controller.gltf_anim import Channel, sample_channel, thin, twist_swing  # noqa: E402
-from controller.gltf_import import import_gltf, read_model_clips  # noqa: E402
+from controller.gltf.anim import Channel, sample_channel, thin, twist_swing  # noqa: E402
+from controller.gltf.importer import import_gltf, read_model_clips  # noqa: E402
 from controller.show import load_show  # noqa: E402
 from kinematics import load_rig  # noqa: E402
 
@@ -317,7 +317,7 @@ def test_clips_become_one_show_each_and_play(tmp_path, capsys):
     import argparse
 
     from controller.cli import main
-    from controller.import_cli import add_import_parser
+    from controller.cli.import_gltf import add_import_parser
 
     path, *_ = _model(tmp_path, animations=[_clip("STEP"), _clip("CUBICSPLINE"), {"name": "still", "channels": [
         (BODY, "translation", "LINEAR", [0.0, 1.0], [[0, 0, 0], [1, 0, 0]])]}])

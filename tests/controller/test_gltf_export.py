@@ -14,8 +14,8 @@ pytest.importorskip("pygltflib")
 import pygltflib as g  # noqa: E402
 from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
 
-from controller.gltf_import import import_gltf  # noqa: E402
-from controller.preview_cli import add_preview_parser  # noqa: E402
+from controller.gltf.importer import import_gltf  # noqa: E402
+from controller.cli.preview import add_preview_parser  # noqa: E402
 from controller.show import load_show  # noqa: E402
 from kinematics import ConfigError, load_rig  # noqa: E402
 from skin_preview import skin  # noqa: E402
@@ -151,7 +151,7 @@ def test_export_is_in_gltf_coordinates(tmp_path):
 
 
 def test_up_z_writes_no_turn(tmp_path):
-    from controller.gltf_export import export_gltf
+    from controller.gltf.export import export_gltf
 
     show = load_show(WAVE)
     export_gltf(show, shell_for(show.rig), tmp_path / "wave.glb", up="z")

@@ -12,8 +12,8 @@ import pytest
 from pythonosc.udp_client import SimpleUDPClient
 
 from controller.backend import DryBackend
-from controller.live import LiveController
-from controller.live_inputs import OscInput, apply_midi, load_midi_map
+from controller.live.controller import LiveController
+from controller.live.inputs import OscInput, apply_midi, load_midi_map
 from controller.player import SimulatedClock, limits_of
 from controller.safety import Limits, check_commands, soft_start
 from controller.show import load_show
@@ -288,7 +288,7 @@ def test_midi_map_errors_are_one_line_each(rig, tmp_path):
 
 CLI = """
 import argparse, sys
-from controller.live_cli import add_live_parser
+from controller.cli.live import add_live_parser
 p = argparse.ArgumentParser(); sub = p.add_subparsers()
 add_live_parser(sub)
 args = p.parse_args(sys.argv[1:])

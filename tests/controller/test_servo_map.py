@@ -5,7 +5,7 @@ import math
 import numpy as np
 import yaml
 
-from controller.servo_map import ServoMap
+from controller.dynamixel.servo_map import ServoMap
 from kinematics import rig_from_dict
 
 from ..kinematics.rigs import CONFIGS

@@ -1,6 +1,6 @@
 """Teach mode (issue #7): thinning takes, capturing poses and keys, and saving a show that plays them back.
 
-References are independent of `controller.teach`: `np.interp` through the kept keys, a recursive
+References are independent of `controller.live.teach`: `np.interp` through the kept keys, a recursive
 Ramer-Douglas-Peucker written out here, and the saved file read back by `load_show` and sampled by
 `Show.sample` at the control rate.
 """
@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from controller.cli import main
 from controller.show import load_show
-from controller.teach import BALANCE_MIN_SAMPLES, DEG_DECIMALS, TeachBook, thin_take
+from controller.live.teach import BALANCE_MIN_SAMPLES, DEG_DECIMALS, TeachBook, thin_take
 from kinematics import ConfigError, load_rig
 
 from ..kinematics.rigs import CONFIGS

@@ -7,9 +7,9 @@ import pytest
 
 from controller.backend import Backend, BackendError, DryBackend, joint_mask
 from controller.dynamixel.tables import Item
-from controller.live import LiveController
+from controller.live.controller import LiveController
 from controller.player import MonotonicClock
-from controller.servo_map import ServoMap
+from controller.dynamixel.servo_map import ServoMap
 from kinematics import load_rig
 from sim.backend import SimBackend
 from sim.mock_backend import MockBackend

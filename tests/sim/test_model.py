@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 from kinematics import ConfigError, load_rig, rig_from_dict
 from kinematics.servos import SERVO_MODELS
 from controller.cli import main as puppetrig
+from skin_preview.shell import shell_for
 from sim.model import (DEFAULT_DENSITY_KG_M3, MIN_RADIUS_M, TIMESTEP_S, bone_mass, bone_radius, build_model,
                        build_spec, ensure_headless_gl, servo_params, to_mjcf)
 from tests.kinematics.rigs import CONFIGS, random_rig_dict
@@ -163,7 +164,7 @@ def test_ensure_headless_gl(monkeypatch):
 
 
 def test_sim_modules_do_not_import_mujoco():
-    code = "import sys, sim.model, sim.backend, sim.export_cli; assert 'mujoco' not in sys.modules"
+    code = "import sys, sim.model, sim.backend, controller.cli.sim_export; assert 'mujoco' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)
 
 
@@ -181,7 +182,8 @@ def test_export_round_trips(name, tmp_path):
     assert [loaded.joint(i).name for i in range(loaded.njnt)] == [built.joint(i).name for i in range(built.njnt)]
     np.testing.assert_allclose(loaded.jnt_range, built.jnt_range, atol=1e-5)
     np.testing.assert_allclose(loaded.body_mass, built.body_mass, rtol=1e-5)
-    assert out.read_text() == to_mjcf(load_rig(rig_path))
+    rig = load_rig(rig_path)
+    assert out.read_text() == to_mjcf(rig, shell_for(rig) if rig.shell is not None else None)
 
 
 def test_export_missing_folder_exits_2_with_one_line(tmp_path, capsys):

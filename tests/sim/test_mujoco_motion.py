@@ -1,6 +1,6 @@
 """sim/mujoco_motion.py: emulated servos moved by MuJoCo; the mock backend with physics against the sim backend.
 
-Also the shell skin that sim/model.py adds (``visual_shell``), kept here with the rest of this change.
+Also the shell skin that sim/model.py adds (``shell=``), kept here with the rest of this change.
 """
 
 import copy
@@ -13,7 +13,7 @@ import pytest
 
 from controller.dynamixel.tables import CURRENT_UNIT_MA, Item
 from controller.player import MonotonicClock, Player, PlayOptions, SimulatedClock
-from controller.servo_map import ServoMap
+from controller.dynamixel.servo_map import ServoMap
 from controller.show import load_show
 from kinematics import load_rig, rig_from_dict
 from kinematics.config import load_yaml
@@ -269,11 +269,11 @@ def test_the_shell_skin_is_the_previews_linear_blend_skinning():
     from skin_preview.shell import shell_for
 
     rig = load_rig(HERO)
-    model, plain = build_model(rig), build_model(rig, visual_shell=False)
+    shell = shell_for(rig)
+    model, plain = build_model(rig, shell), build_model(rig)
     assert (model.nbody, model.njnt, model.nu, model.nq) == (plain.nbody, plain.njnt, plain.nu, plain.nq)
     np.testing.assert_array_equal(model.body_mass, plain.body_mass)  # a skin has no mass
     assert plain.nskin == 0 and model.nskin == 1 and model.skin(SHELL_SKIN).id == 0
-    shell = shell_for(rig)
     assert model.nskinvert == shell.n_vertices and model.nskinface == len(shell.faces)
 
     data = mujoco.MjData(model)
@@ -293,7 +293,9 @@ def test_no_shell_no_skin_and_the_export_carries_it(arm3):
     rng = np.random.default_rng(2)
     bare = rig_from_dict(random_rig_dict(rng), "random.yaml")
     assert bare.shell is None and build_model(bare).nskin == 0
-    xml = to_mjcf(arm3)
+    from skin_preview.shell import shell_for
+
+    xml = to_mjcf(arm3, shell_for(arm3))
     assert f'<skin name="{SHELL_SKIN}"' in xml
     assert mujoco.MjModel.from_xml_string(xml).nskin == 1
-    assert "<skin" not in to_mjcf(arm3, visual_shell=False)
+    assert "<skin" not in to_mjcf(arm3)

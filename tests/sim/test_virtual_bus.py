@@ -21,7 +21,8 @@ import pytest
 from controller.dynamixel.tables import CONTROL_TABLES, HardwareError, Item
 from kinematics import load_rig
 from kinematics.servos import SERVO_MODELS
-from sim.virtual_bus import VirtualBus, VirtualBusError, main
+from controller.cli.emulate import main
+from sim.virtual_bus import VirtualBus, VirtualBusError
 
 sdk = pytest.importorskip("dynamixel_sdk")
 
@@ -467,7 +468,7 @@ def _default_sigint():
 @pytest.mark.parametrize("how", ["SIGTERM", "Ctrl-C"])
 def test_cli_serves_until_stopped(how):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    process = subprocess.Popen([sys.executable, "-m", "sim.virtual_bus", str(ARM3), "--latency-ms", "1"],
+    process = subprocess.Popen([sys.executable, "-m", "controller.cli.emulate", str(ARM3), "--latency-ms", "1"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env,
                                start_new_session=True, preexec_fn=_default_sigint)
     try:
@@ -573,7 +574,7 @@ def test_cli_fault_schedule_makes_a_servo_vanish(tmp_path):
 
 def test_cli_fault_syntax_errors_are_one_line():
     from kinematics import ConfigError
-    from sim.virtual_bus import parse_fault
+    from controller.cli.emulate import parse_fault
 
     assert parse_fault("heat:2:85@3.5") == (3.5, "heat", (2, 85.0))
     with pytest.raises(ConfigError, match=r"^--fault heat:2@1: heat needs a VALUE"):

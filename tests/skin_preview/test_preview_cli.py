@@ -1,4 +1,4 @@
-"""Tests for controller.preview_cli: `puppetrig preview SHOW --out FILE` and `puppetrig weights RIG`."""
+"""Tests for controller.cli.preview: `puppetrig preview SHOW --out FILE` and `puppetrig weights RIG`."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.preview_cli import add_preview_parser, add_weights_parser, frame_times
+from controller.cli.preview import add_preview_parser, add_weights_parser, frame_times
 from kinematics import ConfigError, load_rig
 from skin_preview import load_weights
 from skin_preview.shell import shell_for

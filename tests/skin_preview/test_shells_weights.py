@@ -1,4 +1,4 @@
-"""Tests for skin_preview.shells (tube, load_mesh) and skin_preview.weights."""
+"""Tests for skin_preview.meshes (tube, load_mesh) and skin_preview.weights."""
 
 from __future__ import annotations
 

@@ -162,7 +162,7 @@ def cmd_preview(args) -> int:
     from kinematics import ConfigError
     from skin_preview.shell import shell_for
 
-    from .show import load_show
+    from controller.show import load_show
 
     out = Path(args.out)
     suffix = _check_out(out)
@@ -203,8 +203,8 @@ def _export_gltf(args, out: Path) -> int:
     from kinematics import ConfigError
     from skin_preview.shell import shell_for
 
-    from .gltf_export import export_gltf
-    from .show import load_show
+    from controller.gltf.export import export_gltf
+    from controller.show import load_show
 
     for flag, value, why in (("--at", args.at, "a glTF animation spans the whole show"),
                              ("--sheet", args.sheet, "a contact sheet is a .png"),

@@ -36,7 +36,7 @@ Conventions
   about the axis is the joint's angle, and the swing's angle is what the hinge cannot do (the lost
   angle).
 - The rig's bone frames are the joints' frames relabelled, ``F · A`` with ``A`` a signed permutation
-  per bone (:func:`controller.gltf_import.tangent_axes`: the tangent along the bone). The relabelling
+  per bone (:func:`controller.gltf.importer.tangent_axes`: the tangent along the bone). The relabelling
   cancels: the rig's ``Q`` is ``A^T Q A`` and its axis ``A^T a``, and the twist of ``A^T Q A`` about
   ``A^T a`` is the twist of ``Q`` about ``a`` (the same rotation about the same physical axis). So the
   targets here stay in the joints' own frames, and :func:`main_axis` names an axis in them, as the
@@ -198,7 +198,7 @@ def world_over_time(local: np.ndarray, parents, root: np.ndarray | None = None) 
     """World matrices (T, n, 4, 4) from local ones (T, n, 4, 4); ``parents[i]`` an index or -1.
 
     root : (4, 4) float64, applied at the roots (``parents[i] == -1``), so every world is ``root · W``:
-    the import's turn from glTF's +Y up to the rig's +Z up (:data:`controller.gltf_import.Y_UP_TO_Z_UP`).
+    the import's turn from glTF's +Y up to the rig's +Z up (:data:`controller.gltf.importer.Y_UP_TO_Z_UP`).
     """
     world = np.empty_like(local)
     for i in _parents_first(parents):

@@ -6,7 +6,7 @@ import math
 import sys
 import time
 
-from .backends import add_backend_arguments, make_backend
+from controller.cli.backends import add_backend_arguments, make_backend
 
 
 
@@ -31,8 +31,8 @@ def add_play_parser(sub) -> None:
 def cmd_play(args) -> int:
     from kinematics import ConfigError
 
-    from .player import EXIT_START_REFUSED, MonotonicClock, Player, PlayOptions, SimulatedClock, StartRefused
-    from .show import load_show
+    from controller.player import EXIT_START_REFUSED, MonotonicClock, Player, PlayOptions, SimulatedClock, StartRefused
+    from controller.show import load_show
 
     show = load_show(args.show, rig_path=args.rig)
     if show.rig.n_joints == 0:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from kinematics import Rig
 
-from .backend import Backend, DryBackend
+from controller.backend import Backend, DryBackend
 
 BACKENDS = ("dry", "sim", "mock", "dynamixel")
 
@@ -31,7 +31,7 @@ def make_backend(name: str, rig: Rig, port: str | None = None, baudrate: int | N
 
         return MockBackend(rig)
     if name == "dynamixel":
-        from .dynamixel.bus import DynamixelBackend
+        from controller.dynamixel.bus import DynamixelBackend
 
         return DynamixelBackend(rig, port=port, baudrate=baudrate)
     raise ValueError(f"unknown backend {name!r} (choose from {', '.join(BACKENDS)})")

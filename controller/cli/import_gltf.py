@@ -1,6 +1,6 @@
 """`puppetrig import MODEL --map MAP --out DIR`: a skinned, animated glTF model (Blender) -> rig, shell, weights, shows.
 
-The conversion is `controller.gltf_import.import_gltf`; this module only parses and reports.
+The conversion is `controller.gltf.importer.import_gltf`; this module only parses and reports.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import sys
 
 
 def add_import_parser(sub) -> None:
-    from .gltf_import import TOLERANCE_DEG, UP_AXES
+    from controller.gltf.importer import TOLERANCE_DEG, UP_AXES
 
     imp = sub.add_parser(
         "import", help="import a skinned glTF model (.glb / .gltf) as a rig, shell mesh, weights and shows",
@@ -52,7 +52,7 @@ def add_import_parser(sub) -> None:
 
 
 def cmd_import(args) -> int:
-    from .gltf_import import describe_tangents, describe_up, import_gltf
+    from controller.gltf.importer import describe_tangents, describe_up, import_gltf
 
     result = import_gltf(args.model, args.mapping, args.out, name=args.name, tolerance_deg=args.tolerance_deg,
                          up=args.up)

@@ -28,7 +28,7 @@ acceleration) before `backend.write_goals`, whatever input set them. Rules, in o
 - ``play(name | Show)``: a show through the same limits: soft start to its first frame, then its
   frames at the control rate as targets; any joint input or pose cancels it where it has got to.
 - ``start_take()`` / ``end_take()``: teach mode's recording: the present angles of every tick
-  between them, (t_s (N,), angles (N, J) rad), for `controller.teach` to thin into keys.
+  between them, (t_s (N,), angles (N, J) rad), for `controller.live.teach` to thin into keys.
 
 Threads: input methods may be called from any thread (the OSC server, a MIDI callback); they take
 a lock for the target state only. Backend calls happen on the tick thread and in `stop` /
@@ -47,9 +47,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .backend import Backend, BackendError
-from .player import Clock, MonotonicClock, check_start_pose, limits_of
-from .safety import Limiter, soft_start, stopping_distance
+from controller.backend import Backend, BackendError
+from controller.player import Clock, MonotonicClock, check_start_pose, limits_of
+from controller.safety import Limiter, soft_start, stopping_distance
 
 log = logging.getLogger(__name__)
 
@@ -285,7 +285,7 @@ class LiveController:
         """Drive `rig` from now on (a new calibration of the same joints), from the present pose.
 
         Call with the loop stopped (`shutdown`) and the backend already speaking `rig` (see
-        `controller.calibrate.reopen_with`); the limits, limiter and targets restart from the present.
+        `controller.calibration.calibrate.reopen_with`); the limits, limiter and targets restart from the present.
         """
         if tuple(rig.joint_names) != tuple(self.rig.joint_names):
             raise ValueError(f"rig {rig.name!r} has other joints than {self.rig.name!r}; restart live with it")

@@ -2,7 +2,7 @@
 
 The page is one `Desk` over one `LiveController`; the desk never talks to the backend itself, so
 every slider, pose, show and torque change passes the controller's safety rules (range, speed and
-acceleration limits, the soft start, the watchdog; see `controller.live`). On it:
+acceleration limits, the soft start, the watchdog; see `controller.live.controller`). On it:
 
 - STOP (the rig's ``on_stop`` at once) and Resume; the mode, the watchdog and the bus's alarms
   (hardware errors, temperature, lost servos) as they happen;
@@ -82,7 +82,7 @@ class Desk:
     controller : an opened `LiveController`.
     show_path : the show file whose poses and show the page offers and where teach saves
         (created on the first save when it does not exist yet).
-    token : required on every page load and websocket when set (see `controller.desk_gate`).
+    token : required on every page load and websocket when set (see `controller.live.desk_gate`).
     """
 
     def __init__(self, controller, host: str = "127.0.0.1", port: int = 8080, token: str | None = None,
@@ -109,8 +109,8 @@ class Desk:
 
     # --- life cycle ------------------------------------------------------------------
     def start(self) -> Desk:
-        from .desk_gate import start_viser
-        from .teach import TeachBook
+        from controller.live.desk_gate import start_viser
+        from controller.live.teach import TeachBook
 
         self.book = self._open_book(TeachBook)
         self.server = start_viser(self.host, self._port, self.token)
@@ -154,7 +154,7 @@ class Desk:
         return teach_book.new(self.rig, name=self.show_path.stem if self.show_path else "taught")
 
     def _load_show_into_controller(self) -> None:
-        from .show import load_show
+        from controller.show import load_show
 
         if self.show_path is None or not self.show_path.exists():
             return
@@ -365,7 +365,7 @@ class Desk:
 
     def _raw_ticks(self, angles) -> np.ndarray:
         """Raw Present Position ticks from joint angles under the rig's present calibration (affine, exact)."""
-        from .servo_map import ServoMap
+        from controller.dynamixel.servo_map import ServoMap
 
         m = ServoMap.from_rig(self.rig)
         return m.zero_ticks + np.asarray(angles, dtype=float) * m.ticks_per_rad
@@ -398,7 +398,7 @@ class Desk:
         return self._cal_propose()
 
     def _cal_propose(self) -> str:
-        from .calibrate import calibrate_joint, rig_diff, update_rig_text
+        from controller.calibration.calibrate import calibrate_joint, rig_diff, update_rig_text
 
         j = self._cal_j()
         missing = [k for k in ("rest", "positive", "sweep") if k not in self._cal or not np.size(self._cal[k])]
@@ -414,7 +414,7 @@ class Desk:
                 f"{list(cal.range_deg)} (reached {cal.reached_deg[0]:.1f}..{cal.reached_deg[1]:.1f}); press 4 to write")
 
     def _cal_write(self) -> str:
-        from .calibrate import write_rig
+        from controller.calibration.calibrate import write_rig
 
         if "text" not in self._cal:
             raise ValueError("no calibration proposed yet: steps 0 to 3 first")
@@ -426,7 +426,7 @@ class Desk:
         """The new calibration, driven: the servos re-opened with it, then `calibrate.dry_run` on the joint."""
         from kinematics import load_rig
 
-        from .calibrate import dry_run, reopen_with
+        from controller.calibration.calibrate import dry_run, reopen_with
 
         if not self._cal.get("written"):
             raise ValueError("write the calibration first (step 4)")

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .show import INTERP, Show
+from controller.show import INTERP, Show
 
 
 @dataclass(frozen=True)

@@ -364,7 +364,7 @@ class _Ticker:
 
     def brake(self, max_accel: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
         """Bring every joint to rest inside the limiter's acceleration limit (as the player does on a stop)."""
-        from .safety import stopping_distance
+        from controller.safety import stopping_distance
 
         for _ in range(MAX_BRAKE_TICKS):
             v = self.limiter.velocity
@@ -375,7 +375,7 @@ class _Ticker:
 
 
 def _apply_on_stop(rig, backend) -> str:
-    from .backend import BackendError
+    from controller.backend import BackendError
 
     try:
         backend.stop(rig.on_stop)
@@ -410,8 +410,8 @@ def dry_run(rig, backend, joint, speed_fraction: float = DRY_RUN_SPEED_FRACTION,
     `DryRunRefused` (nothing moved) when the joint is more than `FAR_OUTSIDE_DEG` outside its range at
     the start.
     """
-    from .player import MonotonicClock
-    from .safety import Limiter, Limits, soft_start
+    from controller.player import MonotonicClock
+    from controller.safety import Limiter, Limits, soft_start
 
     j = joint if isinstance(joint, (int, np.integer)) else rig.joint_index(joint)
     spec = rig.joints[j]
@@ -503,7 +503,7 @@ def reopen_with(backend, rig) -> None:
     virtual bus, which the object owns, keeps running and is stopped by its own close later); the
     open configures every servo afresh and turns torque on holding where each one is.
     """
-    from .dynamixel.bus import DynamixelBackend
+    from controller.dynamixel.bus import DynamixelBackend
 
     if not isinstance(backend, DynamixelBackend):
         raise ValueError(f"the {backend.name} backend has no servos to calibrate; use --backend dynamixel or mock")

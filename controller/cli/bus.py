@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import sys
 
-from .dynamixel.tables import BAUD_RATE_BY_CODE
+from controller.dynamixel.tables import BAUD_RATE_BY_CODE
 
 #: Scanned first: ROBOTIS's factory 57600, then the rates puppets run at.
 SCAN_ORDER = (57600, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 115200, 9600)
 
 
-def add_bus_parsers(sub) -> None:
+def add_scan_parser(sub) -> None:
     scan = sub.add_parser("scan", help="find the servos on a bus (broadcast ping across baud rates)",
                           description="Broadcast-ping every baud rate and print each servo's ID, model, "
                                       "firmware and baud, and a rig snippet for them.")
@@ -18,6 +18,9 @@ def add_bus_parsers(sub) -> None:
     scan.add_argument("--baud", type=int, action="append", metavar="B",
                       help="scan only this baud rate (repeatable; default: all the servos support)")
     scan.set_defaults(func=cmd_scan)
+
+
+def add_reboot_parser(sub) -> None:
     reboot = sub.add_parser("reboot", help="reboot a servo to clear a latched hardware error",
                             description="Reboot the servo of one joint (its torque comes back off).")
     reboot.add_argument("rig", help="the rig file")
@@ -29,8 +32,8 @@ def add_bus_parsers(sub) -> None:
 def cmd_scan(args) -> int:
     from kinematics import ConfigError
 
-    from .backend import BackendError
-    from .dynamixel.bus import scan
+    from controller.backend import BackendError
+    from controller.dynamixel.bus import scan
 
     bauds = args.baud or list(SCAN_ORDER)
     bad = [b for b in bauds if b not in BAUD_RATE_BY_CODE.values()]
@@ -58,8 +61,8 @@ def cmd_scan(args) -> int:
 def cmd_reboot(args) -> int:
     from kinematics import ConfigError, load_rig
 
-    from .backend import BackendError
-    from .dynamixel.bus import reboot
+    from controller.backend import BackendError
+    from controller.dynamixel.bus import reboot
 
     rig = load_rig(args.rig)
     if args.joint not in rig.joint_names:

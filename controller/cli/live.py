@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 import time
 
-from .backends import add_backend_arguments
+from controller.cli.backends import add_backend_arguments
 
 STATUS_EVERY_S = 1.0
 
@@ -50,11 +50,11 @@ def cmd_live(args) -> int:
 
     from kinematics import ConfigError, load_rig
 
-    from .backends import make_backend
-    from .live import LiveController
-    from .live_inputs import LOOPBACK_HOSTS, OscInput, load_midi_map, open_midi_input
-    from .player import EXIT_FAULT, EXIT_START_REFUSED, StartRefused, StopSignals
-    from .show import load_show
+    from controller.cli.backends import make_backend
+    from controller.live.controller import LiveController
+    from controller.live.inputs import LOOPBACK_HOSTS, OscInput, load_midi_map, open_midi_input
+    from controller.player import EXIT_FAULT, EXIT_START_REFUSED, StartRefused, StopSignals
+    from controller.show import load_show
 
     rig = load_rig(args.rig)
     if rig.n_joints == 0:
@@ -98,7 +98,7 @@ def cmd_live(args) -> int:
                 midi_port = open_midi_input(args.midi_in, controller, midi_map)
             controller.start()
             if not args.no_desk:
-                from .desk import Desk
+                from controller.live.desk import Desk
 
                 desk = Desk(controller, host=args.host, port=args.http_port, token=token,
                             show_path=args.show).start()

@@ -20,13 +20,15 @@ EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 
 def cmd_sim_export(args) -> int:
-    from .model import to_mjcf
+    from sim.model import to_mjcf
+    from skin_preview.shell import shell_for
 
     rig = load_rig(args.rig)
     out = Path(args.out)
     if out.is_dir():
         raise ConfigError([f"{out}: is a folder; give a file name such as {out / (rig.name + '.xml')}"])
-    write_atomic(out, to_mjcf(rig))
+    shell = shell_for(rig) if rig.shell is not None else None  # MuJoCo's viewer shows it as a skin
+    write_atomic(out, to_mjcf(rig, shell))
     return EXIT_OK
 
 
@@ -45,7 +47,7 @@ def add_sim_parser(subparsers) -> None:
     export.set_defaults(func=cmd_sim_export)
 
 
-if __name__ == "__main__":  # python -m sim.export_cli sim export RIG OUT.xml
+if __name__ == "__main__":  # python -m controller.cli.sim_export sim export RIG OUT.xml
     from controller.cli import main
 
     sys.exit(main())

@@ -12,13 +12,13 @@ Why the dry run comes before the write: it is the check that the numbers are rig
 sees the joint go to rest and to both ends of its new range, in the right direction, before the rig file
 trusts them; a calibration that lands wrong (a joint that misses a pose or meets a hard stop) is not
 written by --yes, and on "n" the file is left as it was. The dry run uses the proposed values exactly as
-they will be written: the rig it runs is built from the new text (`controller.calibrate.rig_from_text`).
+they will be written: the rig it runs is built from the new text (`controller.calibration.calibrate.rig_from_text`).
 
 Ctrl-C (or SIGTERM) during the dry run brakes every joint to rest inside its acceleration limit and leaves
 the servos in the rig's on_stop state (hold: torque on where they stopped; relax: torque off); the rig
 file is unchanged and the exit status is 130 (143). After a dry run that ran to the end the servos are
 left in on_stop too, as after `puppetrig play`. The math, the YAML edit and the dry run's motion are in
-`controller.calibrate`; this module only prompts and samples.
+`controller.calibration.calibrate`; this module only prompts and samples.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def add_calibrate_parser(sub) -> None:
 
 def _sample_until_enter(backend, j: int, prompt: str, ask=input) -> list[float]:
     """Raw ticks of joint `j` at ~SAMPLE_HZ in a thread until the puppeteer presses Enter."""
-    from .calibrate import read_raw_ticks
+    from controller.calibration.calibrate import read_raw_ticks
 
     samples: list[float] = []
     stop = threading.Event()
@@ -94,7 +94,7 @@ def _sample_until_enter(backend, j: int, prompt: str, ask=input) -> list[float]:
 
 def calibrate_interactive(rig, backend, joint_names, ask=input, say=print) -> dict:
     """Prompt through each named joint on an open backend; {joint name: JointCalibration}."""
-    from .calibrate import calibrate_joint, read_raw_ticks
+    from controller.calibration.calibrate import calibrate_joint, read_raw_ticks
 
     backend.relax()
     found = {}
@@ -154,12 +154,12 @@ def dry_run_interactive(rig, backend, joint_names, ask=input, say=print, clock=N
     """The slow dry run of each named joint on `backend` (built on `rig`, the new calibration, not open yet).
 
     Opens it (torque on, every servo holding where it is), asks before each joint when `confirm`, runs
-    `controller.calibrate.dry_run` under `StopSignals` (Ctrl-C brakes and stops), and on every way out
+    `controller.calibration.calibrate.dry_run` under `StopSignals` (Ctrl-C brakes and stops), and on every way out
     (done, "q", a stop request, Ctrl-C at a prompt, an error) applies the rig's on_stop and closes it.
     """
-    from .backend import BackendError
-    from .calibrate import DRY_RUN_SPEED_FRACTION, REACH_TOLERANCE_DEG, DryRunRefused, dry_run
-    from .player import StopSignals
+    from controller.backend import BackendError
+    from controller.calibration.calibrate import DRY_RUN_SPEED_FRACTION, REACH_TOLERANCE_DEG, DryRunRefused, dry_run
+    from controller.player import StopSignals
 
     fraction = DRY_RUN_SPEED_FRACTION if speed_fraction is None else speed_fraction
     outcome = DryRunOutcome()
@@ -219,7 +219,7 @@ def _backends(args, rig):
     With --backend mock the emulated servos (`sim.virtual_bus.VirtualBus`) live across both, as a real
     puppet's servos do, and the same dynamixel backend code talks to them.
     """
-    from .dynamixel.bus import DynamixelBackend
+    from controller.dynamixel.bus import DynamixelBackend
 
     if args.backend == "mock":
         from sim.virtual_bus import VirtualBus
@@ -246,9 +246,9 @@ def run_calibrate(args, make_backend=None, ask=input, say=print, clock=None) -> 
 
     from kinematics import ConfigError, load_rig
 
-    from .backend import BackendError
-    from .calibrate import rig_diff, rig_from_text, update_rig_text, write_rig
-    from .player import EXIT_FAULT
+    from controller.backend import BackendError
+    from controller.calibration.calibrate import rig_diff, rig_from_text, update_rig_text, write_rig
+    from controller.player import EXIT_FAULT
 
     rig = load_rig(args.rig)
     names = [j.name for j in rig.joints]

@@ -38,8 +38,8 @@ import yaml
 from kinematics import ConfigError, Rig
 from kinematics.config import load_yaml, write_atomic
 
-from .calibrate import backup_path
-from .show import Show, ShowSpec, load_show
+from controller.calibration.calibrate import backup_path
+from controller.show import Show, ShowSpec, load_show
 
 __all__ = ["BALANCE_MIN_SAMPLES", "DEG_DECIMALS", "SAME_KEY_S", "TIME_DECIMALS", "TeachBook", "thin_take"]
 

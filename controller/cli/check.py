@@ -1,27 +1,7 @@
-"""puppetrig: drive an animatronic puppet from a rig file and keyframe shows.
-
-Commands:
-  check RIG|SHOW   validate a rig (print its bone table) or a show against its rig;
-                   with --sim, preflight the show on the MuJoCo puppet
-  play SHOW        play a show: dry run, MuJoCo (sim), emulated servos (mock) or real ones (dynamixel)
-  sim export RIG OUT.xml   write the rig's MuJoCo model, to open in MuJoCo's viewer
-  preview SHOW --out FILE   render or export the skinned shell through a show (PNG, GIF, MP4, NPZ, glTF)
-  weights RIG      compute the shell's skin weights and write them for inspection
-  scan             find the servos on a bus: ID, model, firmware, baud
-  reboot RIG --joint NAME   reboot a servo to clear a latched hardware error
-  emulate RIG      serve the rig's servos on a virtual Protocol 2.0 bus (a pseudo-terminal)
-  live RIG         the live desk in a browser (sliders, shell, teach mode), OSC and MIDI, through the safety layer
-  calibrate RIG    set each joint's zero_ticks, direction and range by moving the puppet by hand
-  import MODEL.glb --map servos.yaml --out DIR   a rigged, skinned, animated glTF as a rig, a shell and shows
-
-Every command takes --help. Exit status: 0 fine, 1 a preflight (check --sim) failed, 2 a bad file or argument,
-3 a start refused (a servo far outside its range), 4 a bus or servo fault,
-130 / 143 stopped by Ctrl-C / SIGTERM.
-"""
+"""`puppetrig check RIG|SHOW`: validate a rig (its bone table) or a show against its rig; `--sim` preflights it."""
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from pathlib import Path
@@ -29,7 +9,7 @@ from pathlib import Path
 from kinematics import ConfigError, Rig, load_rig
 from kinematics.config import load_yaml
 
-EXIT_OK, EXIT_PREFLIGHT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_PREFLIGHT_FAILED = 0, 1
 
 
 def _axis_label(rig: Rig, joint) -> str:
@@ -75,7 +55,7 @@ def cmd_check(args) -> int:
         from controller.show import load_show
 
         show = load_show(path, rig_path=args.rig)
-        from controller.show_report import show_report
+        from controller.cli.show_report import show_report
 
         _console().print(show_report(show))
         if args.sim:
@@ -99,12 +79,7 @@ def _preflight(show, plot_path) -> int:
     return EXIT_OK if result.passed else EXIT_PREFLIGHT_FAILED
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="puppetrig", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog="\n\n".join(__doc__.split("\n\n")[1:]))
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-
+def add_check_parser(sub) -> None:
     check = sub.add_parser("check", help="validate a rig or a show file",
                            description="Validate a rig (and print its bone table) or a show against its rig "
                                        "(and print its tracks, duration and peak speed and acceleration).")
@@ -116,48 +91,3 @@ def build_parser() -> argparse.ArgumentParser:
                             "rig's `preflight:` block is crossed")
     check.add_argument("--plot", metavar="PNG", help="with --sim: draw goal vs simulated angle and torque per joint")
     check.set_defaults(func=cmd_check)
-
-    _add_play(sub)
-    from sim.export_cli import add_sim_parser
-
-    add_sim_parser(sub)
-    from controller.bus_cli import add_bus_parsers
-
-    add_bus_parsers(sub)
-    from sim.virtual_bus import add_emulate_parser
-
-    add_emulate_parser(sub)
-    from controller.live_cli import add_live_parser
-
-    add_live_parser(sub)
-    from controller.calibrate_cli import add_calibrate_parser
-
-    add_calibrate_parser(sub)
-    from controller.import_cli import add_import_parser
-
-    add_import_parser(sub)
-    from controller.preview_cli import add_preview_parser, add_weights_parser
-
-    add_preview_parser(sub)
-    add_weights_parser(sub)
-    return parser
-
-
-def _add_play(sub) -> None:
-    from controller.play_cli import add_play_parser
-
-    add_play_parser(sub)
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except ConfigError as exc:
-        for line in exc.problems:
-            print(line, file=sys.stderr)
-        return EXIT_BAD_INPUT
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -78,9 +78,9 @@ Conventions
 - Weights (JOINTS_0/WEIGHTS_0, and _1) are renormalized to sum 1; the vertices that were off by
   more than 1e-3 are counted in a warning. A vertex with no weight at all follows the root bone.
 
-Animation (the maths is in :mod:`controller.gltf_anim`)
+Animation (the maths is in :mod:`controller.gltf.anim`)
 -------------------------------------------------------
-- Every clip is sampled on its grid (:func:`controller.gltf_anim.clip_grid`: the rig's control ticks,
+- Every clip is sampled on its grid (:func:`controller.gltf.anim.clip_grid`: the rig's control ticks,
   the key times and the key intervals' middles), STEP / LINEAR / CUBICSPLINE as the glTF
   specification says, and the node hierarchy is walked at every sample (R at its roots).
 - A mapped joint's angle is the twist, about its mapped axis, of its rotation relative to its parent
@@ -121,7 +121,7 @@ from kinematics.config import ConfigError, load_yaml, pydantic_problems, write_a
 from kinematics.rig_file import BusSpec, JointSpec
 
 if TYPE_CHECKING:
-    from .gltf_anim import Clip
+    from controller.gltf.anim import Clip
 
 #: Rig FK must reproduce the glTF joints' world matrices this closely (metres / unit axes).
 FK_TOLERANCE = 1e-9
@@ -389,8 +389,8 @@ def node_trs(node) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def read_clips(gltf, buffers, path: Path):
-    """Every glTF animation as a :class:`controller.gltf_anim.Clip` (morph-target ``weights`` left out)."""
-    from .gltf_anim import Clip
+    """Every glTF animation as a :class:`controller.gltf.anim.Clip` (morph-target ``weights`` left out)."""
+    from controller.gltf.anim import Clip
 
     clips = []
     for a, anim in enumerate(gltf.animations or []):
@@ -412,7 +412,7 @@ def read_clips(gltf, buffers, path: Path):
 
 
 def _read_channel(gltf, buffers, path: Path, anim, a: int, ch, where: str):
-    from .gltf_anim import INTERPOLATIONS, PATH_WIDTH, Channel
+    from controller.gltf.anim import INTERPOLATIONS, PATH_WIDTH, Channel
 
     target, nodes = ch.target, gltf.nodes or []
     if target.path not in PATH_WIDTH:
@@ -936,7 +936,7 @@ def _targets(bones: list[dict], bone_names: list[str], frames: np.ndarray, relab
     The targets work in the glTF joints' own frames, as the clips' world matrices come: the rest
     rotation between the joints' frames (``frames · relabel^T``, (B, 3, 3)) and the rig's axis turned
     back into the joint's local frame (``relabel · axis``, exact). The angles are the rig's."""
-    from .gltf_anim import JointTarget
+    from controller.gltf.anim import JointTarget
 
     own = frames[:, :3, :3] @ np.swapaxes(relabel, 1, 2)  # the glTF joints' frames (the world's: synthetic root)
     targets, mapped = [], []
@@ -966,7 +966,7 @@ def _with_ancestors(nodes, parents) -> list[int]:
 def _clip_curves(gltf, clips, targets, rate_hz: float, root: np.ndarray) -> list[_Curves]:
     """Every clip sampled on its grid: the joints' angles and lost angles, walking the node hierarchy
     with `root` (4, 4) at its roots, as the bones' rest frames were."""
-    from .gltf_anim import clip_grid, joint_curves, joint_rotations, local_matrices, main_axis, world_over_time
+    from controller.gltf.anim import clip_grid, joint_curves, joint_rotations, local_matrices, main_axis, world_over_time
 
     parents = _parents(gltf)
     nodes = _with_ancestors([g.node for g in targets], parents)  # only what the bones depend on
@@ -988,7 +988,7 @@ def _clip_curves(gltf, clips, targets, rate_hz: float, root: np.ndarray) -> list
 
 def _motion_warnings(gltf, curves: list[_Curves], targets, path: Path, map_name: str) -> list[str]:
     """Warnings for what a clip does that the rig cannot: turn unmapped bones, translate or scale."""
-    from .gltf_anim import sample_channel
+    from controller.gltf.anim import sample_channel
 
     out = []
     for cc in curves:
@@ -1060,7 +1060,7 @@ def _ranges(spec: MappingSpec, mapped, curves: list[_Curves], path: Path, map_na
 def _clip_tracks(cc: _Curves, targets, mapped, ranges, tolerance_deg: float, spec: MappingSpec,
                  map_name: str, path: Path, warnings: list[str]):
     """Show tracks of one clip, the clamped curves (G, M') they follow (degrees), and the reports."""
-    from .gltf_anim import track_keys
+    from controller.gltf.anim import track_keys
 
     tracks, curves, reports = [], [], []
     for m, gname, _ in mapped:
@@ -1087,7 +1087,7 @@ def _clamp(cc: _Curves, m: int, joint: str, limits, given: bool, field_name: str
            warnings: list[str]):
     """Target m's angle curve (G,) degrees clamped to its range, and how far beyond it the clip went;
     a range the mapping gives gets a warning (a proposed one was warned about when it was cut)."""
-    from .gltf_anim import EXACT_TOLERANCE_DEG
+    from controller.gltf.anim import EXACT_TOLERANCE_DEG
 
     lo, hi = limits
     deg = np.degrees(cc.angles[:, m])
@@ -1192,7 +1192,7 @@ def _in_mapping_terms(problems: list[str], bones: list[dict], rig_file: str, map
 
 
 def read_model_clips(model):
-    """The animation clips of a glTF file (:class:`controller.gltf_anim.Clip`), as the import reads them."""
+    """The animation clips of a glTF file (:class:`controller.gltf.anim.Clip`), as the import reads them."""
     path = Path(model)
     gltf = _load_document(path)
     return read_clips(gltf, _buffers(gltf, path), path)
