@@ -9,8 +9,6 @@ Shared by the rig loader and the show loader (`controller/show.py`).
 from __future__ import annotations
 
 import difflib
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -133,29 +131,3 @@ def pydantic_problems(name: str, exc, model_cls) -> list[str]:
                 msg = msg[len("Value error, "):]
             lines.append(f"{name}: {field_path(loc)}: {msg}")
     return lines
-
-
-def write_atomic(path: str | Path, text: str) -> None:
-    """Write `text` to `path` through a temporary file in the same folder and ``os.replace``.
-
-    Raises `ConfigError` (one line) when the folder is missing or not writable.
-    """
-    path = Path(path)
-    parent = path.parent
-    if not parent.is_dir():
-        raise ConfigError([f"{path}: folder {parent} does not exist; create it first or choose another path"])
-    try:
-        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise ConfigError([f"{path}: cannot write in {parent}: {exc.strerror}"]) from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            os.fchmod(f.fileno(), 0o644)  # mkstemp's 0600 would make the model private to its writer
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise ConfigError([f"{path}: cannot write: {exc.strerror}"]) from None
-    finally:
-        Path(tmp).unlink(missing_ok=True)  # gone already after the rename

@@ -18,6 +18,7 @@ import numpy as np
 
 from controller.player import Player, PlayOptions, SimulatedClock
 from controller.show import Show
+from kinematics.files import atomic_path
 
 from sim.backend import SimBackend
 from sim.model import bone_radius
@@ -270,21 +271,6 @@ def plot_preflight(result: PreflightResult, path) -> None:
     fig.suptitle(f"preflight: {result.show.name} on {rig.name} "
                  f"({'passed' if result.passed else 'FAILED'})", fontsize=10)
     fig.tight_layout()
-    _save_figure_atomic(fig, path)
-    plt.close(fig)
-
-
-def _save_figure_atomic(fig, path) -> None:
-    import os
-    import tempfile
-    from pathlib import Path
-
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.fchmod(fd, 0o644)  # mkstemp's 0600 would make the plot private to whoever ran the check
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    plt.close(fig)

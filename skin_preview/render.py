@@ -36,15 +36,14 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from kinematics import ConfigError, Rig
+from kinematics.files import atomic_path
 from kinematics.quat import quat_from_matrix_impl
 
 from skin_preview.shell import ShellMesh
@@ -450,30 +449,6 @@ def render_frames(rig: Rig, shell: ShellMesh, angles, methods: Sequence[str] = (
 # --------------------------------------------------------------------------- files
 
 
-@contextmanager
-def _atomic(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path`` (same suffix, for writers that go by it); on success
-    move it onto ``path``. A missing folder is a one-line ConfigError."""
-    path = Path(path)
-    parent = path.parent
-    if not parent.is_dir():
-        raise ConfigError([f"{path}: folder {parent} does not exist; create it first or choose another path"])
-    try:
-        fd, tmp_name = tempfile.mkstemp(dir=parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    except OSError as exc:
-        raise ConfigError([f"{path}: cannot write in {parent}: {exc.strerror}"]) from None
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        yield tmp
-        os.chmod(tmp, 0o644)  # mkstemp's 0600 would make the picture private to its writer
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise ConfigError([f"{path}: cannot write: {exc.strerror or exc}"]) from None
-    finally:
-        tmp.unlink(missing_ok=True)  # gone already after the rename
-
-
 def _check_image(image) -> np.ndarray:
     im = np.asarray(image)
     if im.ndim != 3 or im.shape[2] != 3 or im.dtype != np.uint8:
@@ -486,7 +461,7 @@ def write_png(path: str | Path, image) -> None:
     import imageio.v3 as iio
 
     im = _check_image(image)
-    with _atomic(path) as tmp:
+    with atomic_path(path) as tmp:
         iio.imwrite(tmp, im, extension=".png")
 
 
@@ -499,7 +474,7 @@ def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int
     import imageio.v3 as iio
 
     stack = np.stack([_check_image(f) for f in frames])
-    with _atomic(path) as tmp:
+    with atomic_path(path) as tmp:
         iio.imwrite(tmp, stack, extension=".gif", duration=1000.0 / fps, loop=0)
     return len(stack)
 
@@ -515,7 +490,7 @@ def write_mp4(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int
     import imageio.v2 as iio2
 
     count = 0
-    with _atomic(path) as tmp:
+    with atomic_path(path) as tmp:
         writer = iio2.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264", quality=8,
                                  pixelformat="yuv420p", macro_block_size=1, ffmpeg_log_level="error")
         try:
@@ -529,7 +504,7 @@ def write_mp4(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int
 
 def write_npz(path: str | Path, **arrays) -> None:
     """Write arrays to an uncompressed ``.npz`` (no pickles), atomically."""
-    with _atomic(path) as tmp:
+    with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **{k: np.asarray(v) for k, v in arrays.items()})
             f.flush()

@@ -23,11 +23,11 @@ origin to its tip ``origin + length * tangent``; a zero-length bone is a point.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from kinematics.files import atomic_path
 
 __all__ = [
     "DISTANCE_EPS_M",
@@ -252,17 +252,9 @@ def save_weights(path, indices, weights, bone_names) -> None:
                          f" got [{idx.min()}, {idx.max()}]")
     if not np.all(np.isfinite(w)) or (w.size and w.min() < 0.0):
         raise ValueError("weights: expected finite values >= 0")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, bone_indices=idx.astype(np.int32), bone_weights=w, bone_names=names,
-                     format_version=np.array(WEIGHTS_FORMAT_VERSION))
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes it owner-only; a weights file is ordinary data
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)  # only still there when something failed
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, bone_indices=idx.astype(np.int32), bone_weights=w, bone_names=names,
+                 format_version=np.array(WEIGHTS_FORMAT_VERSION))
 
 
 def load_weights(path, rig=None) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:

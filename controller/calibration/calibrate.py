@@ -32,7 +32,7 @@ import numpy as np
 import yaml
 
 from kinematics import ConfigError
-from kinematics.config import write_atomic
+from kinematics.files import write_atomic
 from kinematics.servos import ServoModel
 
 log = logging.getLogger(__name__)

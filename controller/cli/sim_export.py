@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from kinematics import ConfigError, load_rig
-from kinematics.config import write_atomic
+from kinematics.files import write_atomic
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 

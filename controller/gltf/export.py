@@ -253,15 +253,14 @@ def _check_steps(theta: np.ndarray, times: np.ndarray, joint: str, show) -> None
 
 
 def _save(g, gltf, blob: bytes, out: Path) -> None:
-    from kinematics.config import write_atomic
+    from kinematics.files import write_atomic
 
-    from controller.gltf.importer import write_bytes_atomic
 
     if out.suffix.lower() == ".glb":
         gltf.set_binary_blob(blob)
-        write_bytes_atomic(out, b"".join(gltf.save_to_bytes()))
+        write_atomic(out, b"".join(gltf.save_to_bytes()))
         return
     bin_path = out.with_suffix(".bin")
     gltf.buffers[0].uri = bin_path.name
-    write_bytes_atomic(bin_path, blob)  # the .bin first: a .gltf never points at a missing buffer
+    write_atomic(bin_path, blob)  # the .bin first: a .gltf never points at a missing buffer
     write_atomic(out, gltf.gltf_to_json())

@@ -117,7 +117,8 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from kinematics.config import ConfigError, load_yaml, pydantic_problems, write_atomic
+from kinematics.config import ConfigError, load_yaml, pydantic_problems
+from kinematics.files import write_atomic
 from kinematics.rig_file import BusSpec, JointSpec
 
 if TYPE_CHECKING:
@@ -801,30 +802,6 @@ def _read_mesh(gltf, buffers, skin: int, path: Path):
             np.concatenate([pad(j) for j in jnt]), np.concatenate([pad(w) for w in wts]))
 
 
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write bytes through a temporary file in the same folder and ``os.replace`` (as kinematics.config.write_atomic
-    does for text), so a reader never sees half a file. Raises ConfigError (one line) when it cannot."""
-    import os
-    import tempfile
-
-    path = Path(path)
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise ConfigError([f"{path}: cannot write in {path.parent}: {exc.strerror}"]) from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise ConfigError([f"{path}: cannot write: {exc.strerror}"]) from None
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-
-
 def _write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
     """Binary little-endian PLY with float64 positions (trimesh's own export writes float32)."""
     header = (f"ply\nformat binary_little_endian 1.0\ncomment puppetrig import\nelement vertex {len(vertices)}\n"
@@ -832,7 +809,7 @@ def _write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
               f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n").encode()
     fdata = np.zeros(len(faces), dtype=[("n", "u1"), ("v", "<i4", (3,))])
     fdata["n"], fdata["v"] = 3, faces
-    write_bytes_atomic(path, header + np.ascontiguousarray(vertices, dtype="<f8").tobytes() + fdata.tobytes())
+    write_atomic(path, header + np.ascontiguousarray(vertices, dtype="<f8").tobytes() + fdata.tobytes())
 
 
 def _canonical(vertices, faces, idx, w, warnings, path):

@@ -36,7 +36,8 @@ import numpy as np
 import yaml
 
 from kinematics import ConfigError, Rig
-from kinematics.config import load_yaml, write_atomic
+from kinematics.config import load_yaml
+from kinematics.files import write_atomic
 
 from controller.calibration.calibrate import backup_path
 from controller.show import Show, ShowSpec, load_show
