@@ -16,7 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.player import Player, PlayOptions, SimulatedClock
+from controller.clock import SimulatedClock
+
+from controller.player import Player, PlayOptions
 from controller.show import Show
 from kinematics.files import atomic_path
 

@@ -264,9 +264,6 @@ LAG_TICKS = 3
 #: or the calibration read it wrong: the dry run refuses rather than drive it in from there.
 FAR_OUTSIDE_DEG = 10.0
 
-#: Braking after a stop request ends within this many ticks (at the scaled limits it takes far fewer).
-MAX_BRAKE_TICKS = 2000
-
 #: The poses of a dry run, in order: (name, joint degrees before clipping into the range).
 DRY_RUN_POSES = ("rest", "min", "max", "rest")
 
@@ -332,48 +329,6 @@ class DryRunReport:
         return out
 
 
-class _Ticker:
-    """The dry run's tick loop: absolute deadlines on `clock`, one read and one limited goal a tick.
-
-    A tick that starts a whole tick or more late moves the schedule back instead of skipping: the plan
-    is then slower than asked, never faster (skipping ticks would jump the goals ahead).
-    """
-
-    def __init__(self, backend, clock, limiter, dt: float):
-        self.backend, self.clock, self.limiter, self.dt = backend, clock, limiter, dt
-        self.t_start = self.t0 = clock.now()
-        self.i = 0
-        self.commands: list[np.ndarray] = []
-
-    def tick(self, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Send the limited command toward `target` (J,) rad; the present position (J,) read just before
-        it, and the previous command (J,) that present position is following."""
-        deadline = self.t0 + self.i * self.dt
-        self.clock.sleep_until(deadline)
-        now = self.clock.now()
-        if now - deadline >= self.dt:
-            self.t0 = now - self.i * self.dt
-        self.backend.advance(now - self.t_start)
-        previous = np.array(self.limiter.position)
-        present = np.asarray(self.backend.read_state().position, dtype=float)
-        command = self.limiter.step(target)
-        self.backend.write_goals(command)
-        self.commands.append(command)
-        self.i += 1
-        return present, previous
-
-    def brake(self, max_accel: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
-        """Bring every joint to rest inside the limiter's acceleration limit (as the player does on a stop)."""
-        from controller.safety import stopping_distance
-
-        for _ in range(MAX_BRAKE_TICKS):
-            v = self.limiter.velocity
-            if np.all(np.abs(v) < 1e-9):
-                return
-            stop_at = self.limiter.position + np.sign(v) * stopping_distance(v, max_accel, self.dt)
-            self.tick(np.clip(stop_at, lower, upper))
-
-
 def _apply_on_stop(rig, backend) -> str:
     from controller.backend import BackendError
 
@@ -410,8 +365,9 @@ def dry_run(rig, backend, joint, speed_fraction: float = DRY_RUN_SPEED_FRACTION,
     `DryRunRefused` (nothing moved) when the joint is more than `FAR_OUTSIDE_DEG` outside its range at
     the start.
     """
-    from controller.player import MonotonicClock
-    from controller.safety import Limiter, Limits, soft_start
+    from controller.clock import MonotonicClock
+    from controller.safety import Limits
+    from controller.stream import CommandStream
 
     j = joint if isinstance(joint, (int, np.integer)) else rig.joint_index(joint)
     spec = rig.joints[j]
@@ -436,7 +392,18 @@ def dry_run(rig, backend, joint, speed_fraction: float = DRY_RUN_SPEED_FRACTION,
     lower[j], upper[j] = lo, hi
     limits = Limits(lower=lower, upper=upper, max_speed=rig.max_speed * fraction,
                     max_accel=rig.max_accel * fraction)
-    ticker = _Ticker(backend, clock, Limiter(limits, dt, position=present), dt)
+    # A late tick moves the schedule back ("shift"): the plan gets slower than asked, never faster.
+    stream = CommandStream(rig, backend, clock, limits, on_late="shift")
+    stream.start(check=False, present=present)
+    commands: list[np.ndarray] = []
+
+    def tick(target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The limited command toward `target`; the present position read just before it, and the previous
+        command that present position is following."""
+        previous = stream.limiter.position.copy()
+        stream.wait()
+        commands.append(stream.tick(target))
+        return np.asarray(stream.state.position, dtype=float), previous
     hold = present.copy()
     lag_rad = None if max_lag_deg is None else math.radians(max_lag_deg)
     tol_rad = math.radians(tolerance_deg)
@@ -466,19 +433,19 @@ def dry_run(rig, backend, joint, speed_fraction: float = DRY_RUN_SPEED_FRACTION,
             goal = hold.copy()
             goal[j] = target
             reading = present
-            for row in soft_start(ticker.limiter.position, goal, limits, dt, speed_fraction=1.0):
-                reading, previous = ticker.tick(row)
+            for row in stream.soft_start(goal, speed_fraction=1.0):
+                reading, previous = tick(row)
                 if interrupted(reading, previous):
                     break
             else:
                 near = 0
                 for _ in range(max(SETTLE_READS, math.ceil(settle_timeout_s / dt))):
-                    reading, previous = ticker.tick(goal)
+                    reading, previous = tick(goal)
                     near = near + 1 if abs(reading[j] - target) <= tol_rad else 0
                     if interrupted(reading, previous) or near >= SETTLE_READS:
                         break
             if stopped_by is not None or fault is not None:
-                ticker.brake(limits.max_accel, limits.lower, limits.upper)
+                stream.brake(on_tick=lambda _, command: commands.append(command))
                 on_stop = _apply_on_stop(rig, backend)
                 break
             legs.append(DryRunLeg(pose, math.degrees(target), math.degrees(reading[j]),
@@ -487,7 +454,7 @@ def dry_run(rig, backend, joint, speed_fraction: float = DRY_RUN_SPEED_FRACTION,
     finally:
         if not finished:  # an exception (a lost bus): leave the servos as the rig says
             _apply_on_stop(rig, backend)
-    commands = np.array(ticker.commands).reshape(-1, rig.n_joints)
+    commands = np.array(commands).reshape(-1, rig.n_joints)
     path = np.concatenate([present[None, j], commands[:, j]])
     peak = float(np.abs(np.diff(path)).max() / dt) if len(commands) else 0.0
     return DryRunReport(joint=spec.name, legs=tuple(legs), start_position=present, commands=commands,

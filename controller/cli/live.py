@@ -53,7 +53,8 @@ def cmd_live(args) -> int:
     from controller.cli.backends import make_backend
     from controller.live.controller import LiveController
     from controller.live.inputs import LOOPBACK_HOSTS, OscInput, load_midi_map, open_midi_input
-    from controller.player import EXIT_FAULT, EXIT_START_REFUSED, StartRefused, StopSignals
+    from controller.safety import StartRefused
+    from controller.player import EXIT_FAULT, EXIT_START_REFUSED, StopSignals
     from controller.show import load_show
 
     rig = load_rig(args.rig)

@@ -31,7 +31,11 @@ def add_play_parser(sub) -> None:
 def cmd_play(args) -> int:
     from kinematics import ConfigError
 
-    from controller.player import EXIT_START_REFUSED, MonotonicClock, Player, PlayOptions, SimulatedClock, StartRefused
+    from controller.clock import MonotonicClock, SimulatedClock
+
+    from controller.safety import StartRefused
+
+    from controller.player import EXIT_START_REFUSED, Player, PlayOptions
     from controller.show import load_show
 
     show = load_show(args.show, rig_path=args.rig)

@@ -3,8 +3,9 @@
 Data form: targets, commands and present angles are (J,) float64 radians in rig joint order; the
 input methods take degrees (`set_joint`) or a show pose (`set_pose`), as the puppeteer writes them.
 
-One `LiveController` owns one `Limiter`: every tick, the per-joint targets pass it (range, speed,
-acceleration) before `backend.write_goals`, whatever input set them. Rules, in one place:
+One `LiveController` owns one `controller.stream.CommandStream`: every tick, the per-joint targets pass
+its limiter (range, speed, acceleration) before `backend.write_goals`, whatever input set them. Rules, in
+one place:
 
 - ``set_joint(name, deg)``: that joint's target; clamped into the joint's range; NaN/inf ignored
   (counted in ``rejected``). It cancels a pose move in progress (the other joints keep the point
@@ -48,8 +49,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controller.backend import Backend, BackendError
-from controller.player import Clock, MonotonicClock, check_start_pose, limits_of
-from controller.safety import Limiter, soft_start, stopping_distance
+from controller.clock import Clock, MonotonicClock
+from controller.safety import limits_of
+from controller.stream import CommandStream
 
 log = logging.getLogger(__name__)
 
@@ -118,7 +120,7 @@ class LiveController:
         self._halt = threading.Event()
         self._thread: threading.Thread | None = None
         self._opened = False
-        self._limiter: Limiter | None = None
+        self._stream: CommandStream | None = None
         n = rig.n_joints
         self._present = np.zeros(n)
         self._targets = np.zeros(n)
@@ -135,7 +137,6 @@ class LiveController:
         self._mode = LIVE
         self._watchdog = False
         self._alarms: dict[str, str] = {}
-        self._t0 = 0.0
         self._last_input_t = 0.0
         self._counts = {"ticks": 0, "late_ticks": 0, "skipped_ticks": 0, "inputs": 0, "ignored": 0, "rejected": 0}
         self.fault: str | None = None
@@ -146,11 +147,9 @@ class LiveController:
         with self._io_lock:
             self.backend.open()
             self._opened = True
-            present = np.array(self.backend.read_state().position, dtype=float)
-            check_start_pose(self.rig, present)
-            self._restart_from(present)
-            self._t0 = self.clock.now()
-            self._last_input_t = self._t0
+            self._stream = CommandStream(self.rig, self.backend, self.clock, self.limits)
+            self._restart_from(self._stream.start())
+            self._last_input_t = self._stream.t0
 
     def close(self) -> None:
         """End the loop thread, apply on_stop (unless stop() already did) and close the backend."""
@@ -176,15 +175,10 @@ class LiveController:
         self.close()
 
     def _restart_from(self, present: np.ndarray) -> None:
-        """Limiter, targets and command at `present` (J,) rad (non-finite readings: the last command)."""
-        last = self._limiter.position if self._limiter is not None else np.zeros(self.rig.n_joints)
-        present = np.where(np.isfinite(present), present, last)
+        """Stream, targets and command at `present` (J,) rad (non-finite readings: the last command)."""
         with self._lock:
+            present = self._stream.restart(present)
             self._present = present.copy()
-            if self._limiter is None:
-                self._limiter = Limiter(self.limits, self.dt, position=present)
-            else:
-                self._limiter.reset(present)
             self._targets = np.clip(present, self.limits.lower, self.limits.upper)
             self._pending_pose = None
             self._pending_show = None
@@ -291,8 +285,10 @@ class LiveController:
             raise ValueError(f"rig {rig.name!r} has other joints than {self.rig.name!r}; restart live with it")
         with self._io_lock:
             self.rig, self.limits, self.dt = rig, limits_of(rig), rig.dt
-            self._limiter = None
-            self._restart_from(np.array(self.backend.read_state().position, dtype=float))
+            t0 = self._stream.t0
+            self._stream = CommandStream(rig, self.backend, self.clock, self.limits)
+            self._restart_from(self._stream.start(check=False))
+            self._stream.t0 = t0  # the backend's time goes on
 
     def attach_input(self) -> None:
         """An input that is there even when it says nothing (an open desk page, its sliders still).
@@ -373,7 +369,7 @@ class LiveController:
     def _wake(self, mask: np.ndarray, present: np.ndarray) -> None:
         """Torque came on for `mask`: restart those joints at `present`, at rest."""
         with self._lock:
-            lim = self._limiter
+            lim = self._stream.limiter
             at = np.where(mask & np.isfinite(present), present, lim.position)
             lim.reset_joints(mask, at)
             self._targets[mask] = np.clip(at, self.limits.lower, self.limits.upper)[mask]
@@ -408,9 +404,10 @@ class LiveController:
 
     def state(self) -> LiveState:
         with self._lock:
-            lim = self._limiter
-            command = lim.position.copy() if lim is not None else self._present.copy()
-            return LiveState(t_s=self.clock.now() - self._t0, mode=self._mode, present=self._present.copy(),
+            stream = self._stream
+            command = stream.limiter.position.copy() if stream is not None else self._present.copy()
+            t0 = stream.t0 if stream is not None else 0.0
+            return LiveState(t_s=self.clock.now() - t0, mode=self._mode, present=self._present.copy(),
                              command=command, target=self._targets.copy(), alarms=dict(self._alarms),
                              watchdog=self._watchdog, pose_moving=self._profile is not None or
                              self._pending_pose is not None or self._pending_show is not None,
@@ -421,18 +418,16 @@ class LiveController:
     # --- the loop ---------------------------------------------------------------------
     def _next_target(self, now: float) -> np.ndarray:
         """This tick's target (J,) rad: a pose move's next point, the watchdog's hold, or the inputs'."""
-        lim = self._limiter
+        stream = self._stream
         with self._lock:
             if self._pending_pose is not None:
                 goal = np.where(np.isnan(self._pending_pose) | self._limp, self._targets, self._pending_pose)
-                self._profile = soft_start(lim.position, goal, self.limits, self.dt,
-                                           speed_fraction=self.soft_start_fraction)
+                self._profile = stream.soft_start(goal, speed_fraction=self.soft_start_fraction)
                 self._profile_i, self._profile_what = 0, "pose"
                 self._pending_pose = None
             if self._pending_show is not None:
                 frames = np.where(self._limp, self._targets, self._pending_show)
-                lead = soft_start(lim.position, frames[0], self.limits, self.dt,
-                                  speed_fraction=self.soft_start_fraction)
+                lead = stream.soft_start(frames[0], speed_fraction=self.soft_start_fraction)
                 self._profile = np.concatenate([lead, frames])
                 self._profile_i, self._profile_what = 0, self._show_name
                 self._pending_show = None
@@ -443,35 +438,26 @@ class LiveController:
                     self._profile = None
                     self._last_input_t = now  # the watchdog counts from the end of a pose move
             elif not self._watchdog and not self._attached and now - self._last_input_t > self.input_timeout_s:
-                v = lim.velocity
-                stop_at = lim.position + np.sign(v) * stopping_distance(v, self.limits.max_accel, self.dt)
-                self._targets = np.clip(stop_at, self.limits.lower, self.limits.upper)
+                self._targets = stream.brake_target()
                 self._watchdog = True
                 log.info("live: no input for %.2f s: holding", self.input_timeout_s)
             return self._targets.copy()
 
     def tick(self) -> None:
-        """One control tick now: read the servos, step the Limiter toward the targets, write the goal."""
+        """One control tick now: read the servos, step the stream toward the targets, write the goal."""
         if not self._opened:
             raise RuntimeError("LiveController.tick: call open() first")
         now = self.clock.now()
         with self._io_lock:
-            self.backend.advance(now - self._t0)
-            state = self.backend.read_state()
+            stream = self._stream
+            if self._mode == LIVE:  # the hand has the limp joints: they follow their present angle
+                stream.tick(self._next_target(now), hand=self._limp)
+                state = stream.state
+            else:  # stopped or limp: nothing is written; follow the servos so a restart starts where they are
+                state = stream.follow()
             present = np.array(state.position, dtype=float)
             alarms = {j.name: e for j, e in zip(self.rig.joints, state.errors) if e}
             temperature = None if state.temperature_c is None else np.array(state.temperature_c, dtype=float)
-            if self._mode == LIVE:
-                target = self._next_target(now)
-                limp = self._limp
-                if limp.any():  # the hand has these: their stream restarts where they are, every tick
-                    at = np.where(limp & np.isfinite(present), present, self._limiter.position)
-                    self._limiter.reset_joints(limp, at)
-                    target = np.where(limp, at, target)
-                command = self._limiter.step(target)
-                self.backend.write_goals(command)
-            else:  # stopped or limp: nothing is written; follow the servos so a restart starts where they are
-                self._limiter.reset(np.where(np.isfinite(present), present, self._limiter.position))
         with self._lock:
             self._present = present
             self._temperature = temperature
@@ -489,19 +475,12 @@ class LiveController:
         Missed whole ticks are skipped (counted), never sent in a burst. A BackendError ends the loop
         with `fault` set and on_stop applied.
         """
-        dt = self.dt
-        t0 = self.clock.now()
-        i = done = 0
+        self._stream.reschedule()
+        done = 0
         while not self._halt.is_set() and (max_ticks is None or done < max_ticks):
-            deadline = t0 + i * dt
-            self.clock.sleep_until(deadline)
-            lateness = self.clock.now() - deadline
-            if lateness >= dt:
-                skip = int(lateness // dt)
-                self._counts["skipped_ticks"] += skip
-                i += skip
-                lateness -= skip * dt
-            self._counts["late_ticks"] += int(lateness > 0.25 * dt)
+            timing = self._stream.wait()
+            self._counts["skipped_ticks"] += timing.skipped
+            self._counts["late_ticks"] += int(timing.late)
             try:
                 self.tick()
             except BackendError as exc:
@@ -512,7 +491,6 @@ class LiveController:
                 except BackendError:
                     pass
                 return
-            i += 1
             done += 1
 
     def start(self) -> None:

@@ -20,7 +20,7 @@ import numpy as np
 from controller.live.desk import Desk
 from controller.live.controller import LiveController
 from controller.live.inputs import OscInput
-from controller.player import MonotonicClock
+from controller.clock import MonotonicClock
 from kinematics import load_rig
 from sim.mock_backend import MockBackend
 

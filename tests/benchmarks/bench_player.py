@@ -8,8 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from controller.backend import DryBackend
-from controller.player import BLOCK_TICKS, MonotonicClock, Player, PlayOptions, limits_of
-from controller.safety import Limiter
+from controller.clock import MonotonicClock
+from controller.safety import limits_of
+from controller.player import BLOCK_TICKS, Player, PlayOptions
+from controller.limiter import Limiter
 from controller.show import load_show
 
 from .timing import fmt, median_seconds

@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from controller.dynamixel.tables import Item
-from controller.player import Player, SimulatedClock
+from controller.clock import SimulatedClock
+from controller.player import Player
 from controller.dynamixel.servo_map import ServoMap
 from controller.show import load_show
 from sim.backend import SimBackend

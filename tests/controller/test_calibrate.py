@@ -21,8 +21,8 @@ from controller.cli.calibrate import calibrate_interactive, run_calibrate
 from controller.dynamixel import protocol
 from controller.dynamixel.bus import DynamixelBackend
 from controller.dynamixel.tables import CONTROL_TABLES, Item
-from controller.player import SimulatedClock, limits_of
-from controller.safety import Limits, check_commands
+from controller.clock import SimulatedClock
+from controller.safety import Limits, check_commands, limits_of
 from controller.dynamixel.servo_map import ServoMap
 from kinematics import ConfigError, load_rig
 from kinematics.servos import SERVO_MODELS

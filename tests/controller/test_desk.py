@@ -20,8 +20,8 @@ from controller.cli import main
 from controller.live.desk import Desk, joint_branches
 from controller.dynamixel.tables import Item
 from controller.live.controller import LiveController
-from controller.player import MonotonicClock, limits_of
-from controller.safety import check_commands
+from controller.clock import MonotonicClock
+from controller.safety import check_commands, limits_of
 from controller.show import load_show
 from kinematics import load_rig
 from sim.mock_backend import MockBackend

@@ -11,10 +11,12 @@ import pytest
 import yaml
 
 from controller.backend import BackendError
-from controller.dynamixel.bus import DynamixelBackend, reboot
+from controller.dynamixel.bus import DynamixelBackend
+from controller.dynamixel.scan import reboot
 from controller.dynamixel.tables import HardwareError, Item
-from controller.player import MonotonicClock, Player, PlayOptions, limits_of
-from controller.safety import check_commands
+from controller.clock import MonotonicClock
+from controller.safety import check_commands, limits_of
+from controller.player import Player, PlayOptions
 from controller.dynamixel.servo_map import ServoMap
 from controller.show import load_show
 from kinematics import rig_from_dict
@@ -191,7 +193,7 @@ def test_the_fast_packet_handler_sends_the_sdks_bytes():
     from hypothesis import given, settings
     from hypothesis import strategies as st
 
-    from controller.dynamixel.bus import _PacketHandler
+    from controller.dynamixel.port import PacketHandler as _PacketHandler
 
     class Tap:
         is_using = False

@@ -14,8 +14,8 @@ from pythonosc.udp_client import SimpleUDPClient
 from controller.backend import DryBackend
 from controller.live.controller import LiveController
 from controller.live.inputs import OscInput, apply_midi, load_midi_map
-from controller.player import SimulatedClock, limits_of
-from controller.safety import Limits, check_commands, soft_start
+from controller.clock import SimulatedClock
+from controller.safety import Limits, check_commands, limits_of, soft_start
 from controller.show import load_show
 from kinematics import ConfigError, load_rig
 

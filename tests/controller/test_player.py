@@ -15,8 +15,9 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from controller.backend import DryBackend
-from controller.player import Player, PlayOptions, SimulatedClock, StartRefused, limits_of
-from controller.safety import check_commands
+from controller.clock import SimulatedClock
+from controller.safety import StartRefused, check_commands, limits_of
+from controller.player import Player, PlayOptions
 from controller.show import load_show
 from kinematics import load_rig, rig_from_dict
 

@@ -14,8 +14,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from controller.limiter import Limiter
 from controller.safety import (
-    Limiter,
     Limits,
     check_commands,
     max_stoppable_speed,

@@ -8,7 +8,7 @@ import pytest
 from controller.backend import Backend, BackendError, DryBackend, joint_mask
 from controller.dynamixel.tables import Item
 from controller.live.controller import LiveController
-from controller.player import MonotonicClock
+from controller.clock import MonotonicClock
 from controller.dynamixel.servo_map import ServoMap
 from kinematics import load_rig
 from sim.backend import SimBackend

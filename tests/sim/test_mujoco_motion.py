@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from controller.dynamixel.tables import CURRENT_UNIT_MA, Item
-from controller.player import MonotonicClock, Player, PlayOptions, SimulatedClock
+from controller.clock import MonotonicClock, SimulatedClock
+from controller.player import Player, PlayOptions
 from controller.dynamixel.servo_map import ServoMap
 from controller.show import load_show
 from kinematics import load_rig, rig_from_dict
