@@ -30,16 +30,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinematics.quat import (
-    MIN_NORM,
+from kinematics.quat import MIN_NORM, UNIT_NORM_ATOL, _as_float_array, check_quat, quat_mul_impl
+from kinematics.rotation_matrix import (
     ORTHONORMAL_ATOL,
-    UNIT_NORM_ATOL,
-    _as_float_array,
-    check_quat,
     check_rotation_matrix,
     matrix_from_quat_impl,
     quat_from_matrix_impl,
-    quat_mul_impl,
 )
 
 __all__ = [

@@ -48,7 +48,7 @@ from typing import Protocol
 import numpy as np
 
 from kinematics import ConfigError, Rig
-from kinematics.quat import quat_from_matrix
+from kinematics.rotation_matrix import quat_from_matrix
 from kinematics.servos import ServoModel
 
 #: Physics step, seconds (500 Hz). A 100 Hz control tick is 5 steps.

@@ -1,4 +1,4 @@
-"""Compiled skinning kernels (numba): DQS and LBS in one pass per vertex, ``(V, 3)`` / ``(V, K)`` float64.
+"""The compiled skinning route's entry points: DQS and LBS of F frames, ``(V, 3)`` / ``(V, K)`` float64.
 
 Data form
 ---------
@@ -11,25 +11,16 @@ Data form
   hemisphere from bone a's), or as ``affine (F, B, 12)`` row-major ``[R | t]`` entries for LBS.
 - outputs ``(F, V, 3)`` float64, written into arrays allocated here.
 
-What the kernels compute is :mod:`skin_preview.skinning`'s numpy route, per vertex instead of
-per block (Kavan, Collins, Zara, O'Sullivan, "Geometric Skinning with Approximate Dual
-Quaternion Blending", ACM TOG 27(4), 2008, Algorithm 1, for DQS): the same operations in the
-same order with ``fastmath=False`` (no reassociation, no fused multiply-adds), so the two
-routes agree to rounding (the tests hold them to 1e-12). One pass over the shell, ~112 bytes
-of memory traffic per vertex and no temporaries, where the numpy route makes ~20 passes.
+The loops themselves are :mod:`skin_preview.compiled` (numba, ``fastmath=False``): what
+:mod:`skin_preview.blend` computes, per vertex instead of per block, equal to it within 1e-12,
+checking the inputs in the same pass. This module prepares the inputs, spreads the loops over
+threads, and falls back to the numpy route. A failed check raises :class:`InvalidInput`, which
+names no detail: ``skinning.skin`` then runs its numpy checks, whose ValueError says what was
+expected and what was found.
 
-The kernels also check what the numpy route checks, in the same pass: indices in ``[0, B)``,
-weights finite and >= 0 with a row sum >= ``zero_sum``, vertices and normals finite; and
-:func:`bone_dualquats` / :func:`bone_affines` check the matrices (finite, bottom row
-``[0, 0, 0, 1]`` and orthonormal within ``atol``, det > 0). A failed check raises
-:class:`InvalidInput`, which names no detail: ``skinning.skin`` then runs its numpy checks,
-whose ValueError says what was expected and what was found.
-
-Weights: LBS divides a row by its sum where that is off 1 by more than ``sum_atol``, as the
-numpy route does. DQS never needs to: ``c = b / |b_r|`` is the same for any positive multiple
-of a row's weights.
-
-Without numba (``HAVE_NUMBA`` False) the same entry points run the numpy route, unchecked.
+numba is imported on first use, not with this module (``import skin_preview`` stays light):
+``HAVE_NUMBA`` is looked up, and numba imported, the first time it is read. Without numba
+(``HAVE_NUMBA`` False) the same entry points run the numpy route, unchecked.
 
 Threads
 -------
@@ -74,15 +65,6 @@ loops, and the checks on the shell run inside the kernels. Code of the caller's 
 runs large matrix products in the same process should keep BLAS to one thread
 (``threadpoolctl.threadpool_limits(1, "blas")`` around them: 2.0-2.2 ms again in both
 cases above; or ``OPENBLAS_NUM_THREADS=1``); tests/benchmarks/bench_skinning.py measures all three.
-
-Compilation
------------
-``@njit(cache=True)``: the first call of each kernel compiles it and stores the machine code in
-``__pycache__`` beside this file. On this 2-core machine all that skin() needs takes ~8 s
-(DQS ~4.3 s with the bone preparation and ~1 s more for the pool's entry point, LBS ~1.6 s
-and ~0.9 s); the prange kernels, compiled only when asked for, ~4 s and ~2.6 s more. Later
-processes load them from there: ~0.5 s at the first call, then nothing. Inputs are passed as
-read-only C-contiguous views, so writable and read-only arrays share one compiled signature.
 """
 
 from __future__ import annotations
@@ -93,14 +75,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-try:  # numba is optional: without it the numpy route does the same work, slower
-    import numba
-    from numba import njit, prange
-except ImportError:  # pragma: no cover - the tests cover it by monkeypatching HAVE_NUMBA
-    numba = None
-    HAVE_NUMBA = False
-else:
-    HAVE_NUMBA = True
+from kinematics.dualquat import dq_from_rt_impl
+from kinematics.rotation_matrix import quat_from_matrix_impl
+
+from skin_preview.blend import skin_frame_blended, skinning_transforms
 
 __all__ = [
     "HAVE_NUMBA",
@@ -137,352 +115,29 @@ _POOL_SIZE = 0
 _POOL_LOCK = threading.Lock()
 
 
-# --------------------------------------------------------------------------- numba kernels
+# --------------------------------------------------------------------------- numba, on first use
 
-if HAVE_NUMBA:
 
-    @njit(cache=True, fastmath=False, nogil=True)
-    def _rigid_ok(M, atol):
-        """Finite, bottom row [0, 0, 0, 1] and an orthonormal, proper 3x3 within atol, for (n, 4, 4) M."""
-        for b in range(M.shape[0]):
-            for i in range(4):
-                for j in range(4):
-                    if not np.isfinite(M[b, i, j]):
-                        return False
-            if (abs(M[b, 3, 0]) > atol or abs(M[b, 3, 1]) > atol or abs(M[b, 3, 2]) > atol
-                    or abs(M[b, 3, 3] - 1.0) > atol):
-                return False
-            for i in range(3):
-                for j in range(3):
-                    g = M[b, 0, i] * M[b, 0, j] + M[b, 1, i] * M[b, 1, j] + M[b, 2, i] * M[b, 2, j]
-                    if abs(g - (1.0 if i == j else 0.0)) > atol:
-                        return False
-            det = (M[b, 0, 0] * (M[b, 1, 1] * M[b, 2, 2] - M[b, 1, 2] * M[b, 2, 1])
-                   - M[b, 0, 1] * (M[b, 1, 0] * M[b, 2, 2] - M[b, 1, 2] * M[b, 2, 0])
-                   + M[b, 0, 2] * (M[b, 1, 0] * M[b, 2, 1] - M[b, 1, 1] * M[b, 2, 0]))
-            if det < 0.0:
-                return False
-        return True
+def _have_numba() -> bool:
+    """``HAVE_NUMBA``: whether numba imports. The first call finds out by importing skin_preview.compiled."""
+    global HAVE_NUMBA
+    try:
+        return HAVE_NUMBA
+    except NameError:
+        try:
+            from skin_preview import compiled  # noqa: F401 - imports numba (~0.2 s): only once it is needed
+        except ImportError:
+            HAVE_NUMBA = False
+        else:
+            HAVE_NUMBA = True
+        return HAVE_NUMBA
 
-    @njit(cache=True, fastmath=False, nogil=True)
-    def _skinning_rt(rest, posed, f, b, S):
-        """S (3, 4) = [R | t] of posed[f, b] @ inv(rest[b]) = [P_R R_r^T | P_t - P_R R_r^T t_r]."""
-        for i in range(3):
-            for j in range(3):
-                S[i, j] = posed[f, b, i, 0] * rest[b, j, 0] + posed[f, b, i, 1] * rest[b, j, 1] + \
-                    posed[f, b, i, 2] * rest[b, j, 2]
-        for i in range(3):
-            S[i, 3] = posed[f, b, i, 3] - (S[i, 0] * rest[b, 0, 3] + S[i, 1] * rest[b, 1, 3] + S[i, 2] * rest[b, 2, 3])
 
-    @njit(cache=True, fastmath=False, nogil=True)
-    def _prep_dq(rest, posed, atol, dq, sign):
-        """bone_dq (F, B, 8) and sign (F, B, B) from rest (B, 4, 4), posed (F, B, 4, 4); False if not rigid."""
-        if not _rigid_ok(rest, atol):
-            return False
-        for f in range(posed.shape[0]):
-            if not _rigid_ok(posed[f], atol):
-                return False
-        S = np.empty((3, 4))
-        Kq = np.empty((4, 4))
-        for f in range(posed.shape[0]):
-            for b in range(posed.shape[1]):
-                _skinning_rt(rest, posed, f, b, S)
-                # kinematics.quat.quat_from_matrix_impl: K = 4 q q^T (Markley 2008, Shepperd 1978);
-                # take the column with the largest diagonal (the first of equal ones), w >= 0.
-                r00, r01, r02 = S[0, 0], S[0, 1], S[0, 2]
-                r10, r11, r12 = S[1, 0], S[1, 1], S[1, 2]
-                r20, r21, r22 = S[2, 0], S[2, 1], S[2, 2]
-                k01 = r21 - r12
-                k02 = r02 - r20
-                k03 = r10 - r01
-                k12 = r01 + r10
-                k13 = r02 + r20
-                k23 = r12 + r21
-                Kq[0, 0] = 1.0 + r00 + r11 + r22
-                Kq[1, 1] = 1.0 + r00 - r11 - r22
-                Kq[2, 2] = 1.0 - r00 + r11 - r22
-                Kq[3, 3] = 1.0 - r00 - r11 + r22
-                Kq[0, 1] = Kq[1, 0] = k01
-                Kq[0, 2] = Kq[2, 0] = k02
-                Kq[0, 3] = Kq[3, 0] = k03
-                Kq[1, 2] = Kq[2, 1] = k12
-                Kq[1, 3] = Kq[3, 1] = k13
-                Kq[2, 3] = Kq[3, 2] = k23
-                c = 0
-                for i in range(1, 4):
-                    if Kq[i, i] > Kq[c, c]:
-                        c = i
-                qw, qx, qy, qz = Kq[0, c], Kq[1, c], Kq[2, c], Kq[3, c]
-                n = np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-                qw /= n
-                qx /= n
-                qy /= n
-                qz /= n
-                if qw < 0.0:
-                    qw, qx, qy, qz = -qw, -qx, -qy, -qz
-                tx, ty, tz = S[0, 3], S[1, 3], S[2, 3]
-                dq[f, b, 0] = qw
-                dq[f, b, 1] = qx
-                dq[f, b, 2] = qy
-                dq[f, b, 3] = qz
-                # q_d = 1/2 (0, t) r (kinematics.dualquat.dq_from_rt_impl)
-                dq[f, b, 4] = -0.5 * (tx * qx + ty * qy + tz * qz)
-                dq[f, b, 5] = 0.5 * (qw * tx + ty * qz - tz * qy)
-                dq[f, b, 6] = 0.5 * (qw * ty + tz * qx - tx * qz)
-                dq[f, b, 7] = 0.5 * (qw * tz + tx * qy - ty * qx)
-            for a in range(posed.shape[1]):
-                for b in range(posed.shape[1]):
-                    d = dq[f, a, 0] * dq[f, b, 0] + dq[f, a, 1] * dq[f, b, 1] + dq[f, a, 2] * dq[f, b, 2] + \
-                        dq[f, a, 3] * dq[f, b, 3]
-                    sign[f, a, b] = -1.0 if d < 0.0 else 1.0
-        return True
-
-    @njit(cache=True, fastmath=False, nogil=True)
-    def _prep_affine(rest, posed, atol, affine):
-        """affine (F, B, 12) row-major [R | t] from rest (B, 4, 4), posed (F, B, 4, 4); False if not rigid."""
-        if not _rigid_ok(rest, atol):
-            return False
-        for f in range(posed.shape[0]):
-            if not _rigid_ok(posed[f], atol):
-                return False
-        S = np.empty((3, 4))
-        for f in range(posed.shape[0]):
-            for b in range(posed.shape[1]):
-                _skinning_rt(rest, posed, f, b, S)
-                for i in range(3):
-                    for j in range(4):
-                        affine[f, b, 4 * i + j] = S[i, j]
-        return True
-
-    @njit(cache=True, fastmath=False, nogil=True)
-    def _dqs_rows(bone_dq, sign, one_hemisphere, idx, w, vertices, normals, out_v, out_n, start, stop, with_normals,
-                  zero_sum):
-        """DQS of vertices [start, stop) for one frame; returns the first vertex that fails a check, or -1.
-
-        ``one_hemisphere``: every entry of ``sign`` is +1 (all bones' real parts have pairwise
-        dots >= 0, the usual case), so no influence flips whichever is heaviest. Skipping that
-        search and lookup gives the same numbers and saves ~15%: the lookup waits on the
-        search, and the blend on the lookup.
-
-        Checks, each one compare: an index is in [0, B) (as unsigned), a weight is >= 0 (which
-        NaN is not), a row sums to >= zero_sum, and the result is finite: a non-finite vertex,
-        normal or weight (an infinite one gives inf * 0 in the normalisation) makes it NaN or
-        inf. (Finite inputs whose result overflows are reported too; skin() then takes the
-        numpy route, which finds nothing wrong and skins them there.)
-        """
-        n_bones = np.uint64(bone_dq.shape[0])
-        K = idx.shape[1]
-        for v in range(start, stop):
-            pivot = 0
-            if not one_hemisphere:
-                # the heaviest influence (the first of equal ones) is the hemisphere's pivot
-                k_max = 0
-                w_max = w[v, 0]
-                for k in range(1, K):
-                    if w[v, k] > w_max:
-                        w_max = w[v, k]
-                        k_max = k
-                pivot = idx[v, k_max]
-                if np.uint64(pivot) >= n_bones:
-                    return v
-            s = 0.0
-            b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = 0.0
-            for k in range(K):
-                j = idx[v, k]
-                x = w[v, k]
-                if np.uint64(j) >= n_bones or not x >= 0.0:
-                    return v
-                s += x
-                c = x if one_hemisphere else x * sign[pivot, j]
-                b0 += bone_dq[j, 0] * c
-                b1 += bone_dq[j, 1] * c
-                b2 += bone_dq[j, 2] * c
-                b3 += bone_dq[j, 3] * c
-                b4 += bone_dq[j, 4] * c
-                b5 += bone_dq[j, 5] * c
-                b6 += bone_dq[j, 6] * c
-                b7 += bone_dq[j, 7] * c
-            if not s >= zero_sum:
-                return v
-            # c = b / |b_r|; |b_r| >= max_k w_k > 0 (see skinning._dqs_blend)
-            inv = 1.0 / np.sqrt(b0 * b0 + b1 * b1 + b2 * b2 + b3 * b3)
-            qw = b0 * inv
-            rx = b1 * inv
-            ry = b2 * inv
-            rz = b3 * inv
-            dw = b4 * inv
-            dx = b5 * inv
-            dy = b6 * inv
-            dz = b7 * inv
-            # v' = v + 2 (r x (r x v + w v) + w d_vec - d_w r + r x d_vec)
-            hx = qw * dx - dw * rx + (ry * dz - rz * dy)
-            hy = qw * dy - dw * ry + (rz * dx - rx * dz)
-            hz = qw * dz - dw * rz + (rx * dy - ry * dx)
-            vx = vertices[v, 0]
-            vy = vertices[v, 1]
-            vz = vertices[v, 2]
-            cx = ry * vz - rz * vy + qw * vx
-            cy = rz * vx - rx * vz + qw * vy
-            cz = rx * vy - ry * vx + qw * vz
-            ox = (ry * cz - rz * cy + hx) * 2.0 + vx
-            oy = (rz * cx - rx * cz + hy) * 2.0 + vy
-            oz = (rx * cy - ry * cx + hz) * 2.0 + vz
-            out_v[v, 0] = ox
-            out_v[v, 1] = oy
-            out_v[v, 2] = oz
-            if not np.isfinite(ox + oy + oz):
-                return v
-            if with_normals:
-                nx = normals[v, 0]
-                ny = normals[v, 1]
-                nz = normals[v, 2]
-                cx = ry * nz - rz * ny + qw * nx
-                cy = rz * nx - rx * nz + qw * ny
-                cz = rx * ny - ry * nx + qw * nz
-                ox = (ry * cz - rz * cy) * 2.0 + nx
-                oy = (rz * cx - rx * cz) * 2.0 + ny
-                oz = (rx * cy - ry * cx) * 2.0 + nz
-                out_n[v, 0] = ox
-                out_n[v, 1] = oy
-                out_n[v, 2] = oz
-                if not np.isfinite(ox + oy + oz):
-                    return v
-        return -1
-
-    @njit(cache=True, fastmath=False, nogil=True)
-    def _lbs_rows(affine, idx, w, vertices, normals, out_v, out_n, start, stop, with_normals, zero_sum, sum_atol,
-                  degenerate):
-        """LBS of vertices [start, stop) for one frame; returns the first vertex that fails a check, or -1.
-
-        The checks of :func:`_dqs_rows`, but on the inputs: the sum is needed before the blend
-        here (a row off 1 by more than sum_atol is divided by it), and loading the vertex early,
-        before the blend, measured ~15% faster than checking the result.
-        """
-        n_bones = np.uint64(affine.shape[0])
-        K = idx.shape[1]
-        for v in range(start, stop):
-            s = 0.0
-            for k in range(K):
-                x = w[v, k]
-                if np.uint64(idx[v, k]) >= n_bones or not x >= 0.0:
-                    return v
-                s += x
-            if not (s >= zero_sum and np.isfinite(s)):
-                return v
-            x = vertices[v, 0]
-            y = vertices[v, 1]
-            z = vertices[v, 2]
-            if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
-                return v
-            renormalise = abs(s - 1.0) > sum_atol
-            inv_s = 1.0 / s
-            a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = a10 = a11 = 0.0
-            for k in range(K):
-                j = idx[v, k]
-                c = w[v, k] * inv_s if renormalise else w[v, k]
-                a0 += affine[j, 0] * c
-                a1 += affine[j, 1] * c
-                a2 += affine[j, 2] * c
-                a3 += affine[j, 3] * c
-                a4 += affine[j, 4] * c
-                a5 += affine[j, 5] * c
-                a6 += affine[j, 6] * c
-                a7 += affine[j, 7] * c
-                a8 += affine[j, 8] * c
-                a9 += affine[j, 9] * c
-                a10 += affine[j, 10] * c
-                a11 += affine[j, 11] * c
-            out_v[v, 0] = a0 * x + a1 * y + a2 * z + a3
-            out_v[v, 1] = a4 * x + a5 * y + a6 * z + a7
-            out_v[v, 2] = a8 * x + a9 * y + a10 * z + a11
-            if with_normals:
-                x = normals[v, 0]
-                y = normals[v, 1]
-                z = normals[v, 2]
-                if not np.isfinite(x + y + z):  # the result below is finite (zero) for inf
-                    return v
-                # A^-T = cof(A) / det(A): rows a1 x a2, a2 x a0, a0 x a1 of the rows a_i of A;
-                # only the direction and the sign of det matter after renormalising
-                c00 = a5 * a10 - a6 * a9
-                c01 = a6 * a8 - a4 * a10
-                c02 = a4 * a9 - a5 * a8
-                c10 = a9 * a2 - a10 * a1
-                c11 = a10 * a0 - a8 * a2
-                c12 = a8 * a1 - a9 * a0
-                c20 = a1 * a6 - a2 * a5
-                c21 = a2 * a4 - a0 * a6
-                c22 = a0 * a5 - a1 * a4
-                det = a0 * c00 + a1 * c01 + a2 * c02
-                m0 = c00 * x + c01 * y + c02 * z
-                m1 = c10 * x + c11 * y + c12 * z
-                m2 = c20 * x + c21 * y + c22 * z
-                length = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
-                n_len = np.sqrt(x * x + y * y + z * z)
-                scale = n_len / length if length > degenerate * n_len else 0.0
-                if det < 0.0:
-                    scale = -scale
-                out_n[v, 0] = m0 * scale
-                out_n[v, 1] = m1 * scale
-                out_n[v, 2] = m2 * scale
-        return -1
-
-    @njit(cache=True, fastmath=False, nogil=True)
-    def _one_hemisphere(sign):
-        """(F, B, B) -> (F,) bool: no negative entry in the frame's table."""
-        out = np.ones(sign.shape[0], dtype=np.bool_)
-        for f in range(sign.shape[0]):
-            for a in range(sign.shape[1]):
-                for b in range(sign.shape[2]):
-                    if sign[f, a, b] < 0.0:
-                        out[f] = False
-        return out
-
-    @njit(cache=True, fastmath=False, nogil=True)
-    def _dqs_serial(bone_dq, sign, idx, w, vertices, normals, out_v, out_n, with_normals, zero_sum):
-        one = _one_hemisphere(sign)
-        for f in range(bone_dq.shape[0]):
-            bad = _dqs_rows(bone_dq[f], sign[f], one[f], idx, w, vertices, normals, out_v[f], out_n[f], 0,
-                            vertices.shape[0], with_normals, zero_sum)
-            if bad >= 0:
-                return bad
-        return -1
-
-    @njit(cache=True, fastmath=False, nogil=True, parallel=True)
-    def _dqs_parallel(bone_dq, sign, idx, w, vertices, normals, out_v, out_n, with_normals, zero_sum, chunk):
-        one = _one_hemisphere(sign)
-        V = vertices.shape[0]
-        n_chunks = (V + chunk - 1) // chunk
-        n_jobs = bone_dq.shape[0] * n_chunks
-        bad = np.empty(n_jobs, dtype=np.int64)
-        for job in prange(n_jobs):
-            f = job // n_chunks
-            start = (job - f * n_chunks) * chunk
-            bad[job] = _dqs_rows(bone_dq[f], sign[f], one[f], idx, w, vertices, normals, out_v[f], out_n[f], start,
-                                 min(start + chunk, V), with_normals, zero_sum)
-        return bad.max()
-
-    @njit(cache=True, fastmath=False, nogil=True)
-    def _lbs_serial(affine, idx, w, vertices, normals, out_v, out_n, with_normals, zero_sum, sum_atol, degenerate):
-        for f in range(affine.shape[0]):
-            bad = _lbs_rows(affine[f], idx, w, vertices, normals, out_v[f], out_n[f], 0, vertices.shape[0],
-                            with_normals, zero_sum, sum_atol, degenerate)
-            if bad >= 0:
-                return bad
-        return -1
-
-    @njit(cache=True, fastmath=False, nogil=True, parallel=True)
-    def _lbs_parallel(affine, idx, w, vertices, normals, out_v, out_n, with_normals, zero_sum, sum_atol, degenerate,
-                      chunk):
-        V = vertices.shape[0]
-        n_chunks = (V + chunk - 1) // chunk
-        n_jobs = affine.shape[0] * n_chunks
-        bad = np.empty(n_jobs, dtype=np.int64)
-        for job in prange(n_jobs):
-            f = job // n_chunks
-            start = (job - f * n_chunks) * chunk
-            bad[job] = _lbs_rows(affine[f], idx, w, vertices, normals, out_v[f], out_n[f], start,
-                                 min(start + chunk, V), with_normals, zero_sum, sum_atol, degenerate)
-        return bad.max()
+def __getattr__(name: str):
+    # PEP 562: ``kernels.HAVE_NUMBA`` read before anything here has needed numba.
+    if name == "HAVE_NUMBA":
+        return _have_numba()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # --------------------------------------------------------------------------- helpers
@@ -503,7 +158,9 @@ def resolve_threads(threads: int | None) -> int:
     ValueError
         If ``threads`` is not an integer in ``[1, NUMBA_NUM_THREADS]`` (1 without numba).
     """
-    if HAVE_NUMBA:
+    if _have_numba():
+        import numba
+
         limit, default = numba.config.NUMBA_NUM_THREADS, numba.get_num_threads()
     else:
         limit, default = 1, 1
@@ -560,6 +217,8 @@ def _run(serial, rows, parallel, args: tuple, V: int, F: int, n_threads: int, sc
         return serial(*args)
     if scheduler == "pool":
         return _run_pool(rows, V, F, n_threads)
+    import numba
+
     with _PRANGE_LOCK:
         previous = numba.get_num_threads()
         numba.set_num_threads(n_threads)
@@ -605,7 +264,7 @@ def bone_dualquats(rest, posed, atol: float) -> tuple[np.ndarray, np.ndarray]:
     posed : (F, B, 4, 4) float64
         Rigid posed world matrices ``M~_j``, F frames.
     atol : float
-        How far from rigid a matrix may be (kinematics.quat.ORTHONORMAL_ATOL).
+        How far from rigid a matrix may be (kinematics.rotation_matrix.ORTHONORMAL_ATOL).
 
     Returns
     -------
@@ -621,17 +280,14 @@ def bone_dualquats(rest, posed, atol: float) -> tuple[np.ndarray, np.ndarray]:
     """
     rest, posed = _as_frames(rest, posed)
     F, B = posed.shape[:2]
-    if not HAVE_NUMBA:
-        from kinematics.dualquat import dq_from_rt_impl
-        from kinematics.quat import quat_from_matrix_impl
-
-        from skin_preview.skinning import skinning_transforms
-
+    if not _have_numba():
         R, t = skinning_transforms(rest, posed)
         bone_dq = dq_from_rt_impl(quat_from_matrix_impl(R), t)
         return bone_dq, hemisphere_signs(bone_dq)
+    from skin_preview import compiled
+
     bone_dq, sign = np.empty((F, B, 8)), np.empty((F, B, B))
-    if not _prep_dq(_frozen(rest), _frozen(posed), float(atol), bone_dq, sign):
+    if not compiled.prep_dq(_frozen(rest), _frozen(posed), float(atol), bone_dq, sign):
         raise InvalidInput("rest or posed: not finite rigid transforms")
     return bone_dq, sign
 
@@ -643,13 +299,13 @@ def bone_affines(rest, posed, atol: float) -> np.ndarray:
     """
     rest, posed = _as_frames(rest, posed)
     F, B = posed.shape[:2]
-    if not HAVE_NUMBA:
-        from skin_preview.skinning import skinning_transforms
-
+    if not _have_numba():
         R, t = skinning_transforms(rest, posed)
         return np.concatenate([R, t[..., None]], axis=-1).reshape(F, B, 12)
+    from skin_preview import compiled
+
     affine = np.empty((F, B, 12))
-    if not _prep_affine(_frozen(rest), _frozen(posed), float(atol), affine):
+    if not compiled.prep_affine(_frozen(rest), _frozen(posed), float(atol), affine):
         raise InvalidInput("rest or posed: not finite rigid transforms")
     return affine
 
@@ -710,21 +366,23 @@ def dqs(bone_dq, sign, idx, w, vertices, normals=None, *, zero_sum: float = 1e-1
         raise ValueError(
             f"bone_dq, sign: expected shapes (F, B, 8) and (F, B, B), got {bone_dq.shape} and {sign.shape}")
     F = bone_dq.shape[0]
-    if not HAVE_NUMBA:
+    if not _have_numba():
         return _numpy_frames("dqs", bone_dq, idx, w, vertices, normals)
+    from skin_preview import compiled
+
     with_normals = normals is not None
     (idx, w, vertices, normals), out_v, out_n = _prepare(idx, w, vertices, normals, F)
     bone_dq, sign, zero_sum = _frozen(bone_dq), _frozen(sign), float(zero_sum)
     args = (bone_dq, sign, idx, w, vertices, normals, out_v, out_n, with_normals, zero_sum)
-    one = _one_hemisphere(sign)
+    one = compiled.one_hemisphere(sign)
     frames = [(bone_dq[f], sign[f], one[f], out_v[f], out_n[f]) for f in range(F)]
 
     def rows(f: int, start: int, stop: int) -> int:
         dq_f, sign_f, one_f, out_v_f, out_n_f = frames[f]
-        return _dqs_rows(dq_f, sign_f, one_f, idx, w, vertices, normals, out_v_f, out_n_f, start, stop, with_normals,
-                         zero_sum)
+        return compiled.dqs_rows(dq_f, sign_f, one_f, idx, w, vertices, normals, out_v_f, out_n_f, start, stop,
+                                 with_normals, zero_sum)
 
-    bad = _run(_dqs_serial, rows, _dqs_parallel, args, vertices.shape[0], F, n_threads, scheduler)
+    bad = _run(compiled.dqs_serial, rows, compiled.dqs_parallel, args, vertices.shape[0], F, n_threads, scheduler)
     if bad >= 0:
         raise InvalidInput(f"vertex {bad}: an index, weight, position or normal failed the checks")
     return out_v, (out_n if with_normals else None)
@@ -743,7 +401,7 @@ def lbs(affine, idx, w, vertices, normals=None, *, zero_sum: float = 1e-12, sum_
         As for :func:`dqs`; a row of ``w`` whose sum is off 1 by more than ``sum_atol``
         (skinning.WEIGHT_SUM_ATOL) is divided by it.
     degenerate : float
-        skinning.DEGENERATE_NORMAL: normals go by the cofactor (inverse transpose) of the
+        blend.DEGENERATE_NORMAL: normals go by the cofactor (inverse transpose) of the
         blended 3x3, renormalised to the input length, and come back zero where that image is
         shorter than ``degenerate`` times the input length.
 
@@ -763,8 +421,10 @@ def lbs(affine, idx, w, vertices, normals=None, *, zero_sum: float = 1e-12, sum_
     if affine.ndim != 3 or affine.shape[2] != 12:
         raise ValueError(f"affine: expected shape (F, B, 12), got {affine.shape}")
     F = affine.shape[0]
-    if not HAVE_NUMBA:
+    if not _have_numba():
         return _numpy_frames("lbs", affine, idx, w, vertices, normals, sum_atol)
+    from skin_preview import compiled
+
     with_normals = normals is not None
     (idx, w, vertices, normals), out_v, out_n = _prepare(idx, w, vertices, normals, F)
     affine, tail = _frozen(affine), (with_normals, float(zero_sum), float(sum_atol), float(degenerate))
@@ -773,18 +433,16 @@ def lbs(affine, idx, w, vertices, normals=None, *, zero_sum: float = 1e-12, sum_
 
     def rows(f: int, start: int, stop: int) -> int:
         affine_f, out_v_f, out_n_f = frames[f]
-        return _lbs_rows(affine_f, idx, w, vertices, normals, out_v_f, out_n_f, start, stop, *tail)
+        return compiled.lbs_rows(affine_f, idx, w, vertices, normals, out_v_f, out_n_f, start, stop, *tail)
 
-    bad = _run(_lbs_serial, rows, _lbs_parallel, args, vertices.shape[0], F, n_threads, scheduler)
+    bad = _run(compiled.lbs_serial, rows, compiled.lbs_parallel, args, vertices.shape[0], F, n_threads, scheduler)
     if bad >= 0:
         raise InvalidInput(f"vertex {bad}: an index, weight, position or normal failed the checks")
     return out_v, (out_n if with_normals else None)
 
 
 def _numpy_frames(method: str, per_bone: np.ndarray, idx, w, vertices, normals, sum_atol: float = 1e-12):
-    """skin_preview.skinning's numpy route, frame by frame (imported here: skinning imports this module)."""
-    from skin_preview.skinning import _skin_frame_blended
-
+    """The numpy route (skin_preview.blend), frame by frame."""
     idx = np.asarray(idx, dtype=np.intp)
     w = np.asarray(w, dtype=np.float64)
     total = w.sum(axis=1, keepdims=True)
@@ -796,6 +454,6 @@ def _numpy_frames(method: str, per_bone: np.ndarray, idx, w, vertices, normals, 
     out_v = np.empty((F, V, 3))
     out_n = np.empty((F, V, 3)) if normals is not None else None
     for f in range(F):
-        _skin_frame_blended(method, per_bone[f], vertices, normals, idx, w, out_v[f],
-                            None if out_n is None else out_n[f])
+        skin_frame_blended(method, per_bone[f], vertices, normals, idx, w, out_v[f],
+                           None if out_n is None else out_n[f])
     return out_v, out_n

@@ -1,4 +1,4 @@
-"""Offscreen pictures of a deformed shell: MuJoCo frames, side-by-side panels, contact sheets, files.
+"""Offscreen pictures of a deformed shell: MuJoCo frames of a rig's shell and skeleton, over a show.
 
 Data form
 ---------
@@ -25,36 +25,31 @@ The scene (an ``MjSpec`` compiled once per :class:`ShellRenderer`, rendered offs
 ``RenderOptions.fast`` (the default) turns shadows, reflections and the skybox off and
 multisampling to zero, ~3x faster with EGL on a CPU (Mesa llvmpipe).
 
-Files are written atomically: a temporary file in the destination's folder, then ``os.replace``,
-so a reader sees the old file or the new one. PNG and GIF go through imageio's Pillow plugin, MP4
-through imageio-ffmpeg (H.264, yuv420p). Pillow stores a run of identical GIF frames as one frame
-with their summed duration, so a GIF of a show with holds has fewer frames than were rendered
-(the timing is the same).
+Labels, side-by-side panels, contact sheets and the image / video files are
+:mod:`skin_preview.images`.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from kinematics import ConfigError, Rig
-from kinematics.files import atomic_path
-from kinematics.quat import quat_from_matrix_impl
+from kinematics import Rig
+from kinematics.rotation_matrix import quat_from_matrix_impl
 
+from skin_preview.images import side_by_side
 from skin_preview.shell import ShellMesh
 from skin_preview.skinning import skin
 from skin_preview.weights import bone_distances
 
 __all__ = [
     "CAMERA_AZIMUTH_DEG", "CAMERA_ELEVATION_DEG", "FOVY_DEG", "FRAME_MARGIN", "SHELL_RGB",
-    "SKELETON_SHELL_ALPHA", "RenderOptions", "ShellRenderer", "contact_sheet", "label",
-    "render_frames", "side_by_side", "vertex_normals", "framing_points", "write_frames", "write_gif",
-    "write_mp4", "write_npz", "write_png",
+    "SKELETON_SHELL_ALPHA", "RenderOptions", "ShellRenderer", "framing_points", "render_frames",
+    "vertex_normals",
 ]
 
 #: Foam latex, unpainted.
@@ -367,58 +362,7 @@ class ShellRenderer:
         return np.flipud(self._pixels).copy()  # OpenGL's rows run bottom to top
 
 
-# --------------------------------------------------------------------------- composition
-
-
-def _font(size_px: int):
-    from PIL import ImageFont
-
-    try:
-        return ImageFont.load_default(size=size_px)
-    except TypeError:  # Pillow < 10.1: one bitmap size
-        return ImageFont.load_default()
-
-
-def label(image: np.ndarray, text: str, where: str = "top-left") -> np.ndarray:
-    """A copy of ``image (H, W, 3)`` uint8 with ``text`` in white, outlined in black, in a corner
-    (``top-left`` or ``bottom-left``)."""
-    from PIL import Image, ImageDraw
-
-    im = Image.fromarray(np.ascontiguousarray(image))
-    height = im.height
-    size = max(10, height // 16)
-    margin = max(3, size // 3)
-    draw = ImageDraw.Draw(im)
-    font = _font(size)
-    y = margin if where == "top-left" else height - margin - size
-    draw.text((margin, y), text, fill=(255, 255, 255), font=font, stroke_width=max(1, size // 10),
-              stroke_fill=(0, 0, 0))
-    return np.asarray(im)
-
-
-def side_by_side(images: Sequence[np.ndarray], labels: Sequence[str] | None = None) -> np.ndarray:
-    """Panels ``(H, W_i, 3)`` left to right in one ``(H, sum W_i, 3)`` image, each with its label."""
-    if labels is not None:
-        images = [label(im, text) for im, text in zip(images, labels, strict=True)]
-    return np.concatenate(list(images), axis=1)
-
-
-def contact_sheet(frames: Sequence[np.ndarray], times: Sequence[float], columns: int | None = None,
-                  pad_px: int = 4) -> np.ndarray:
-    """A grid of frames ``(H, W, 3)`` (row by row, ``columns`` default ceil(sqrt(N))), each labelled
-    with its show time, on a dark background with ``pad_px`` between cells."""
-    n = len(frames)
-    if n == 0 or len(times) != n:
-        raise ValueError(f"frames and times: expected the same positive count, got {n} and {len(times)}")
-    columns = columns or math.ceil(math.sqrt(n))
-    rows = math.ceil(n / columns)
-    h, w = frames[0].shape[:2]
-    sheet = np.full((rows * h + (rows + 1) * pad_px, columns * w + (columns + 1) * pad_px, 3), 24, dtype=np.uint8)
-    for i, (frame, t) in enumerate(zip(frames, times)):
-        r, c = divmod(i, columns)
-        y, x = pad_px + r * (h + pad_px), pad_px + c * (w + pad_px)
-        sheet[y:y + h, x:x + w] = label(frame, f"t = {t:.2f} s", where="bottom-left")
-    return sheet
+# --------------------------------------------------------------------------- shows
 
 
 def render_frames(rig: Rig, shell: ShellMesh, angles, methods: Sequence[str] = ("dqs",),
@@ -444,79 +388,3 @@ def render_frames(rig: Rig, shell: ShellMesh, angles, methods: Sequence[str] = (
                 yield panels[0] if len(panels) == 1 else side_by_side(panels, list(methods))
                 if on_frame is not None:
                     on_frame(start + k)
-
-
-# --------------------------------------------------------------------------- files
-
-
-def _check_image(image) -> np.ndarray:
-    im = np.asarray(image)
-    if im.ndim != 3 or im.shape[2] != 3 or im.dtype != np.uint8:
-        raise ValueError(f"image: expected (H, W, 3) uint8, got {im.dtype} {im.shape}")
-    return im
-
-
-def write_png(path: str | Path, image) -> None:
-    """Write one ``(H, W, 3)`` uint8 image as PNG, atomically."""
-    import imageio.v3 as iio
-
-    im = _check_image(image)
-    with atomic_path(path) as tmp:
-        iio.imwrite(tmp, im, extension=".png")
-
-
-def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int:
-    """Write frames as a looping GIF at ``fps``, atomically; returns the number of frames given.
-
-    GIF delays are whole hundredths of a second, so fps is rounded to 100 / round(100 / fps).
-    All frames are held in memory (Pillow writes the GIF in one go).
-    """
-    import imageio.v3 as iio
-
-    stack = np.stack([_check_image(f) for f in frames])
-    with atomic_path(path) as tmp:
-        iio.imwrite(tmp, stack, extension=".gif", duration=1000.0 / fps, loop=0)
-    return len(stack)
-
-
-def _even(im: np.ndarray) -> np.ndarray:
-    """Pad to even width and height by repeating the last row/column (yuv420p needs even sizes)."""
-    h, w = im.shape[:2]
-    return np.pad(im, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge") if (h % 2 or w % 2) else im
-
-
-def write_mp4(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int:
-    """Write frames as an H.264 MP4 at ``fps``, atomically, streaming them to ffmpeg; returns the count."""
-    import imageio.v2 as iio2
-
-    count = 0
-    with atomic_path(path) as tmp:
-        writer = iio2.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264", quality=8,
-                                 pixelformat="yuv420p", macro_block_size=1, ffmpeg_log_level="error")
-        try:
-            for frame in frames:
-                writer.append_data(_even(_check_image(frame)))
-                count += 1
-        finally:
-            writer.close()
-    return count
-
-
-def write_npz(path: str | Path, **arrays) -> None:
-    """Write arrays to an uncompressed ``.npz`` (no pickles), atomically."""
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez(f, **{k: np.asarray(v) for k, v in arrays.items()})
-            f.flush()
-            os.fsync(f.fileno())
-
-
-WRITERS = {".gif": write_gif, ".mp4": write_mp4}
-
-
-def write_frames(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int:
-    """Write an animation by the suffix of ``path``: ``.gif`` or ``.mp4``. Returns the frame count."""
-    suffix = Path(path).suffix.lower()
-    if suffix not in WRITERS:
-        raise ConfigError([f"{path}: unknown animation suffix {suffix!r}; use .gif or .mp4"])
-    return WRITERS[suffix](path, frames, fps)

@@ -201,6 +201,11 @@ def test_every_import_follows_the_arrows():
     assert not problems, "\n".join(problems)
 
 
+def test_no_import_loops():
+    problems = loop_problems(ROOT)
+    assert not problems, "\n".join(problems)
+
+
 def test_a_module_of_every_layer_exists():
     layers = {layer_of(module_name(p, ROOT)) for p in our_files(ROOT)}
     assert layers == set(ALLOWED)

@@ -235,7 +235,7 @@ def _export_gltf(args, out: Path) -> int:
 def _write_npz(out, rig, shell, times, angles, methods) -> None:
     import numpy as np
 
-    from skin_preview.render import write_npz
+    from skin_preview.images import write_npz
     from skin_preview.shell import deform
 
     arrays = dict(vertices=deform(shell, rig, angles, methods[0]).astype(np.float32), times=times,
@@ -249,7 +249,8 @@ def _write_npz(out, rig, shell, times, angles, methods) -> None:
 
 def _render(args, out, suffix, rig, shell, times, angles, methods, width, height) -> int:
     from kinematics import ConfigError
-    from skin_preview.render import RenderOptions, contact_sheet, render_frames, write_frames, write_png
+    from skin_preview.images import contact_sheet, write_frames, write_png
+    from skin_preview.render import RenderOptions, render_frames
 
     options = RenderOptions(width=width, height=height, skeleton=args.skeleton)
     progress = _Progress(len(times), out.name, disable=args.quiet or len(times) < 2)

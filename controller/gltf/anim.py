@@ -52,7 +52,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinematics.quat import matrix_from_quat_impl, quat_from_matrix_impl, quat_slerp_impl
+from kinematics.quat import quat_slerp_impl
+from kinematics.rotation_matrix import matrix_from_quat_impl, quat_from_matrix_impl
 
 __all__ = [
     "EXACT_TOLERANCE_DEG",

@@ -56,7 +56,8 @@ from pathlib import Path
 import numpy as np
 
 from kinematics import ConfigError, Rig
-from kinematics.quat import quat_from_axis_angle, quat_from_matrix, quat_mul
+from kinematics.quat import quat_from_axis_angle, quat_mul
+from kinematics.rotation_matrix import quat_from_matrix
 
 __all__ = ["INFLUENCES", "MAX_KEY_STEP_DEG", "ExportResult", "export_gltf", "sample_times"]
 

@@ -316,7 +316,7 @@ def _layer() -> str:
 
 def _prange(vertices, idx, w, rest, posed, method, ref, repeat):
     """kernels.dqs / kernels.lbs with scheduler="prange", bone preparation included as in skin()."""
-    from kinematics.quat import ORTHONORMAL_ATOL
+    from kinematics.rotation_matrix import ORTHONORMAL_ATOL
     from skin_preview import kernels
 
     frames = posed[None]
@@ -378,7 +378,7 @@ def _openblas_pitfall(vertices, idx, w, rest, posed) -> list[tuple[str, str]]:
     threads before each call; the same gemm under threadpool_limits(1) (skipped without
     threadpoolctl). Phases, not turns: leaving threadpool_limits wakes OpenBLAS's threads too.
     """
-    from kinematics.quat import ORTHONORMAL_ATOL
+    from kinematics.rotation_matrix import ORTHONORMAL_ATOL
     from skin_preview import kernels
 
     try:

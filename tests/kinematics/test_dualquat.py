@@ -21,7 +21,8 @@ from kinematics.dualquat import (
     dq_transform_point,
     matrix_from_dq,
 )
-from kinematics.quat import matrix_from_quat, quat_from_axis_angle
+from kinematics.quat import quat_from_axis_angle
+from kinematics.rotation_matrix import matrix_from_quat
 
 IDENTITY = np.array([1.0, 0, 0, 0, 0, 0, 0, 0])
 FAST = settings(max_examples=40, deadline=None)

@@ -13,11 +13,8 @@ from scipy.spatial.transform import Rotation
 from kinematics.quat import (
     UNIT_NORM_ATOL,
     check_quat,
-    check_rotation_matrix,
-    matrix_from_quat,
     quat_conj,
     quat_from_axis_angle,
-    quat_from_matrix,
     quat_mul,
     quat_normalize,
     quat_rotate,
@@ -25,6 +22,7 @@ from kinematics.quat import (
     quat_wxyz_from_xyzw,
     quat_xyzw_from_wxyz,
 )
+from kinematics.rotation_matrix import check_rotation_matrix, matrix_from_quat, quat_from_matrix
 
 ONE = np.array([1.0, 0.0, 0.0, 0.0])
 I = np.array([0.0, 1.0, 0.0, 0.0])

@@ -6,6 +6,10 @@ formulas in test_skinning.py; here every compiled result must equal it within 1e
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -14,6 +18,8 @@ from skin_preview import kernels
 from skin_preview.skinning import skin
 
 from .test_skinning import random_influences, random_rigid, rot_x, unit
+
+ROOT = Path(__file__).resolve().parents[2]
 
 needs_numba = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not installed (pip install 'numba>=0.61')")
 
@@ -318,3 +324,11 @@ def test_without_numba_the_kernel_entry_points_fall_back(monkeypatch):
     for a, b in zip(got, ref_lbs):
         np.testing.assert_allclose(a, b, rtol=0, atol=ATOL)
     assert kernels.resolve_threads(None) == 1
+
+
+def test_importing_skin_preview_imports_no_numba_trimesh_or_mujoco():
+    # numba is imported by the first call that needs it (kernels.HAVE_NUMBA), not by the import
+    code = "import sys, skin_preview; print(sorted(m for m in ('numba', 'trimesh', 'mujoco') if m in sys.modules))"
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=False)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() == "[]"

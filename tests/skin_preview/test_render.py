@@ -1,5 +1,5 @@
-"""Tests for skin_preview.render (MuJoCo offscreen frames, panels, writers), skin_preview.shell and
-skin_preview.report (volume, collapse and bulge)."""
+"""Tests for skin_preview.render (MuJoCo offscreen frames), skin_preview.images (panels, writers),
+skin_preview.shell and skin_preview.report (volume, collapse and bulge)."""
 
 from __future__ import annotations
 
@@ -95,7 +95,7 @@ def test_compare_gives_labelled_halves_of_double_width(renderer, arm3):
 
 
 def test_contact_sheet_grid_and_labels():
-    from skin_preview.render import contact_sheet
+    from skin_preview.images import contact_sheet
 
     frames = [np.full((30, 40, 3), 60 * k, dtype=np.uint8) for k in range(5)]
     sheet = contact_sheet(frames, [0.0, 0.5, 1.0, 1.5, 2.0], pad_px=2)
@@ -115,7 +115,7 @@ def test_vertex_normals_point_out_of_the_tube(arm3):
 def test_png_is_written_atomically(tmp_path):
     import imageio.v3 as iio
 
-    from skin_preview.render import write_png
+    from skin_preview.images import write_png
 
     image = np.random.default_rng(0).integers(0, 255, (20, 30, 3), dtype=np.uint8)
     write_png(tmp_path / "a.png", image)

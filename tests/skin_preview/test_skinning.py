@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-import skin_preview.skinning as skinning
 from kinematics import rig_from_dict
-from skin_preview import blend_weights, skin, tube
+from skin_preview import blend, blend_weights, skin, tube
 
 from ..kinematics.rigs import servo
 
@@ -272,7 +271,7 @@ def test_dqs_blend_is_independent_of_each_bones_sign():
     bone_dq = np.concatenate([Rotation.random(B, random_state=8).as_quat()[:, [3, 0, 1, 2]], rng.normal(size=(B, 4))], 1)
     idx, w = random_influences(rng, V, K, B)
     flipped = bone_dq * np.where(rng.random(B) < 0.5, -1.0, 1.0)[:, None]
-    a, b = skinning._dqs_blend(bone_dq, idx, w), skinning._dqs_blend(flipped, idx, w)
+    a, b = blend.dqs_blend(bone_dq, idx, w), blend.dqs_blend(flipped, idx, w)
     same_sign = np.where(np.einsum("vi,vi->v", a[:, :4], b[:, :4]) < 0, -1.0, 1.0)[:, None]
     np.testing.assert_allclose(a, b * same_sign, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(a[:, :4], axis=1), 1.0, atol=1e-12)
@@ -307,7 +306,7 @@ def test_lbs_normals_are_the_inverse_transpose_of_the_blend():
 
 @pytest.mark.parametrize("method", METHODS)
 def test_frame_batch_equals_one_call_per_frame(method, monkeypatch):
-    monkeypatch.setattr(skinning, "SKIN_BLOCK_ROWS", 64)  # several blocks, a ragged last one
+    monkeypatch.setattr(blend, "SKIN_BLOCK_ROWS", 64)  # several blocks, a ragged last one
     rng = np.random.default_rng(11)
     F, B, V, K = 4, 5, 301, 3
     rest, posed = random_rigid(rng, B), random_rigid(rng, F * B).reshape(F, B, 4, 4)
@@ -319,7 +318,7 @@ def test_frame_batch_equals_one_call_per_frame(method, monkeypatch):
         one_v, one_n = skin(q, idx, w, rest, posed[i], method, normals=n)
         np.testing.assert_array_equal(got_v[i], one_v)
         np.testing.assert_array_equal(got_n[i], one_n)
-    monkeypatch.setattr(skinning, "SKIN_BLOCK_ROWS", 100_000)  # one block: same numbers
+    monkeypatch.setattr(blend, "SKIN_BLOCK_ROWS", 100_000)  # one block: same numbers
     np.testing.assert_allclose(skin(q, idx, w, rest, posed, method), got_v, atol=1e-14)
 
 
