@@ -9,7 +9,8 @@ import sys
 
 
 def add_import_parser(sub) -> None:
-    from controller.gltf.importer import TOLERANCE_DEG, UP_AXES
+    from controller.gltf.clips import TOLERANCE_DEG
+    from controller.gltf.frames import UP_AXES
 
     imp = sub.add_parser(
         "import", help="import a skinned glTF model (.glb / .gltf) as a rig, shell mesh, weights and shows",
@@ -52,7 +53,8 @@ def add_import_parser(sub) -> None:
 
 
 def cmd_import(args) -> int:
-    from controller.gltf.importer import describe_tangents, describe_up, import_gltf
+    from controller.gltf.frames import describe_tangents, describe_up
+    from controller.gltf.importer import import_gltf
 
     result = import_gltf(args.model, args.mapping, args.out, name=args.name, tolerance_deg=args.tolerance_deg,
                          up=args.up)

@@ -15,8 +15,8 @@ Data form
   joint's local frame; and
   :func:`joint_curves`: its angle ``(T, M)`` radians about its axis and the angle the projection
   lost ``(T, M)`` radians. Quaternions here are ours, **(w, x, y, z)** (:mod:`kinematics.quat`).
-- :func:`thin`: indices ``(K,)`` of the samples of a curve ``(T,)`` kept as linear keys.
-- :func:`track_keys`: a joint's curve on a sample grid -> a :class:`ShowTrack` of show keys.
+- :func:`track_keys`: a joint's curve on a sample grid -> a :class:`ShowTrack` of show keys, thinned
+  by :func:`controller.thinning.thin` (exact RDP) where the clip's own keys do not fit.
 
 Conventions
 -----------
@@ -36,7 +36,7 @@ Conventions
   about the axis is the joint's angle, and the swing's angle is what the hinge cannot do (the lost
   angle).
 - The rig's bone frames are the joints' frames relabelled, ``F · A`` with ``A`` a signed permutation
-  per bone (:func:`controller.gltf.importer.tangent_axes`: the tangent along the bone). The relabelling
+  per bone (:func:`controller.gltf.frames.tangent_axes`: the tangent along the bone). The relabelling
   cancels: the rig's ``Q`` is ``A^T Q A`` and its axis ``A^T a``, and the twist of ``A^T Q A`` about
   ``A^T a`` is the twist of ``Q`` about ``a`` (the same rotation about the same physical axis). So the
   targets here stay in the joints' own frames, and :func:`main_axis` names an axis in them, as the
@@ -55,6 +55,8 @@ import numpy as np
 from kinematics.quat import quat_slerp_impl
 from kinematics.rotation_matrix import matrix_from_quat_impl, quat_from_matrix_impl
 
+from controller.thinning import thin
+
 __all__ = [
     "EXACT_TOLERANCE_DEG",
     "INTERPOLATIONS",
@@ -70,7 +72,6 @@ __all__ = [
     "main_axis",
     "rotation_part",
     "sample_channel",
-    "thin",
     "track_keys",
     "trs_matrices",
     "twist_swing",
@@ -199,7 +200,7 @@ def world_over_time(local: np.ndarray, parents, root: np.ndarray | None = None) 
     """World matrices (T, n, 4, 4) from local ones (T, n, 4, 4); ``parents[i]`` an index or -1.
 
     root : (4, 4) float64, applied at the roots (``parents[i] == -1``), so every world is ``root · W``:
-    the import's turn from glTF's +Y up to the rig's +Z up (:data:`controller.gltf.importer.Y_UP_TO_Z_UP`).
+    the import's turn from glTF's +Y up to the rig's +Z up (:data:`controller.gltf.frames.Y_UP_TO_Z_UP`).
     """
     world = np.empty_like(local)
     for i in _parents_first(parents):
@@ -324,36 +325,6 @@ def main_axis(q: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- show keys
 
 
-def thin(t: np.ndarray, y: np.ndarray, tolerance: float, keep=None, max_step: float = np.inf) -> np.ndarray:
-    """Ramer-Douglas-Peucker on a curve: the indices (K,) of samples kept as linear keys.
-
-    Between two kept samples every sample of ``y (T,)`` at ``t (T,)`` lies within ``tolerance`` of
-    the straight line through them, measured along ``y`` (the show's error at that time, not a
-    distance in the (t, y) plane). ``keep`` (bool (T,)) forces samples in; ``max_step`` caps the
-    change of ``y`` between two keys. The first and last sample are always kept.
-    """
-    n = len(t)
-    kept = np.zeros(n, dtype=bool) if keep is None else np.array(keep, dtype=bool)
-    if n == 0:
-        return np.zeros(0, dtype=np.int64)
-    kept[[0, -1]] = True
-    anchors = np.flatnonzero(kept)
-    stack = list(zip(anchors[:-1], anchors[1:]))
-    while stack:
-        i, j = stack.pop()
-        if j - i < 2:
-            continue
-        inner = slice(i + 1, j)
-        line = y[i] + (y[j] - y[i]) * (t[inner] - t[i]) / (t[j] - t[i])
-        err = np.abs(y[inner] - line)
-        worst = int(np.argmax(err))
-        if err[worst] > tolerance or abs(y[j] - y[i]) > max_step:
-            m = i + 1 + worst if err[worst] > tolerance else (i + j) // 2
-            kept[m] = True
-            stack += [(i, m), (m, j)]
-    return np.flatnonzero(kept)
-
-
 @dataclass(frozen=True, eq=False)
 class ShowTrack:
     """One joint's show keys: ``times (K,)`` s, ``degrees (K,)``, one interp for the whole track."""
@@ -374,8 +345,8 @@ def track_keys(joint: str, grid: np.ndarray, curve_deg: np.ndarray, clip_keys,
     channel, or None. Its keys are kept as step / linear keys where those reproduce the curve within
     EXACT_TOLERANCE_DEG at every sample, less the keys that change nothing (a step to the same value,
     a linear key on the line through its neighbours, within half that). Otherwise the curve becomes
-    linear keys within ``tolerance_deg`` at every sample (:func:`thin`). None when the joint does not
-    move (it then holds its rest angle, 0).
+    linear keys within ``tolerance_deg`` at every sample (:func:`controller.thinning.thin`). None when
+    the joint does not move (it then holds its rest angle, 0).
     """
     if np.max(np.abs(curve_deg), initial=0.0) <= EXACT_TOLERANCE_DEG:
         return None

@@ -26,7 +26,7 @@ Coordinates
 -----------
 Metres. Rigs are +Z up, glTF is +Y up with +Z to the front (glTF 2.0, "Coordinate System and
 Units"). The scene root node holds the inverse of the import's turn
-(:data:`controller.gltf.importer.Y_UP_TO_Z_UP`), -90 deg about x: ``(x, y, z)_rig -> (x, z, -y)_glTF``,
+(:data:`controller.gltf.frames.Y_UP_TO_Z_UP`), -90 deg about x: ``(x, y, z)_rig -> (x, z, -y)_glTF``,
 rotation ``(x, y, z, w) = (-sqrt(1/2), 0, 0, sqrt(1/2))``; everything below it (bone offsets,
 vertices, normals, inverse bind matrices, the animated rotations) stays in the rig's terms. So the
 glTF world of every node is ``R^-1 · rig.forward(θ)``: Blender's importer turns glTF back to +Z up
@@ -39,7 +39,7 @@ Bone frames
 -----------
 The joints' frames are the rig's bone frames, not those of the file a rig was imported from: a bone
 imported from Blender (along its local +y) is written along its local +x. Re-imported, each bone's
-child lies on its +x, the import's tangent choice (:func:`controller.gltf.importer.choose_tangents`) picks
+child lies on its +x, the import's tangent choice (:func:`controller.gltf.frames.choose_tangents`) picks
 +x (leaves follow their parent), the relabelling is the identity and the rig and angles come back the
 same. A mapping for the exported file names axes in these frames: ``tangent``, ``normal``,
 ``binormal`` mean what they meant for the original import (here the joints' ``x``, ``y``, ``z``), but
@@ -64,7 +64,7 @@ __all__ = ["INFLUENCES", "MAX_KEY_STEP_DEG", "ExportResult", "export_gltf", "sam
 #: glTF's JOINTS_0 / WEIGHTS_0 hold four influences a vertex (more need JOINTS_1, which few viewers read).
 INFLUENCES = 4
 #: The scene root's rotation, (x, y, z, w): -90 deg about x, the rig's +Z up -> glTF's +Y up, the
-#: inverse of controller.gltf.importer.Y_UP_TO_Z_UP. JSON keeps it as float64.
+#: inverse of controller.gltf.frames.Y_UP_TO_Z_UP. JSON keeps it as float64.
 Z_UP_TO_Y_UP_XYZW = (-float(np.sqrt(0.5)), 0.0, 0.0, float(np.sqrt(0.5)))
 #: Largest turn of a joint between two keys: slerp goes the shorter way, so two keys 180 deg or more
 #: apart would turn the wrong way; 90 leaves room for the rest rotation's rounding.
@@ -100,7 +100,7 @@ def export_gltf(show, shell, out, fps: float | None = None, tolerance_deg: float
     """
     import pygltflib as g  # heavy: only here
 
-    from controller.gltf.importer import UP_AXES
+    from controller.gltf.frames import UP_AXES
 
     if up not in UP_AXES:
         raise ConfigError([f"up: {up!r} is not one of {', '.join(UP_AXES)}"])
@@ -212,7 +212,7 @@ def _primitive(g, doc: _Builder, shell, rig: Rig):
 
 def _animation(g, doc: _Builder, show, times: np.ndarray, tolerance_deg: float | None) -> int:
     """One LINEAR rotation channel per jointed bone; returns the number of keys written."""
-    from controller.gltf.anim import thin
+    from controller.thinning import thin
 
     rig = show.rig
     angles = show.sample(times)  # (T, J) rad

@@ -41,6 +41,7 @@ from kinematics.files import write_atomic
 
 from controller.calibration.calibrate import backup_path
 from controller.show import Show, ShowSpec, load_show
+from controller.thinning import BALANCE_MIN_SAMPLES, thin
 
 __all__ = ["BALANCE_MIN_SAMPLES", "DEG_DECIMALS", "SAME_KEY_S", "TIME_DECIMALS", "TeachBook", "thin_take"]
 
@@ -53,9 +54,6 @@ TIME_DECIMALS = 6
 #: A captured key replaces an existing one this close in time: a tenth of a 100 Hz control tick, so
 #: two presses of "capture" at one show time edit one key rather than stack two.
 SAME_KEY_S = 1e-3
-#: Thinning: a segment longer than this (2.56 s at 100 Hz) must shrink by a quarter each level, so a
-#: periodic take does not cost a numpy pass per few samples; shorter ones are split exactly as RDP does.
-BALANCE_MIN_SAMPLES = 256
 #: The mark of a file written here; a re-save replaces the old line rather than stacking them.
 HEADER = "# recorded by puppetrig teach"
 
@@ -73,14 +71,10 @@ _FLOAT_SLACK_DEG = 1e-9
 def thin_take(t_s, angles, tol_deg: float) -> list[np.ndarray]:
     """Key indices per joint such that straight lines between kept keys pass within `tol_deg` of every sample.
 
-    Ramer-Douglas-Peucker with the vertical (angle) distance, as linear interpolation in time sees it:
-    a segment whose worst sample lies more than `tol_deg` off its chord is split at that sample (the
-    first such sample, as the recursive algorithm picks). All segments are split together, level by
-    level, so there is no recursion and each level is a few numpy passes over the samples still in
-    doubt. One change keeps long takes fast: RDP peels a periodic take (a wave, a nod) a few samples
-    per level, so a segment longer than :data:`BALANCE_MIN_SAMPLES` whose split leaves more than
-    three quarters on one side also has that side cut at its middle (a key RDP might not have kept;
-    takes that short are thinned exactly as RDP does).
+    Ramer-Douglas-Peucker with the vertical (angle) distance, as linear interpolation in time sees it
+    (:func:`controller.thinning.thin`), with its balance rule for long takes: a segment longer than
+    :data:`BALANCE_MIN_SAMPLES` whose split leaves more than three quarters on one side also has that
+    side cut at its middle (a key RDP might not have kept; takes that short are thinned exactly as RDP does).
 
     t_s : (N,) float64, seconds, strictly increasing, N >= 1.
     angles : (N, J) float64, radians.
@@ -92,68 +86,7 @@ def thin_take(t_s, angles, tol_deg: float) -> list[np.ndarray]:
         raise ValueError(f"tol_deg: {tol_deg!r} must be a number >= 0")
     tol_rad = math.radians(tol_deg)
     # A joint at a time: its arrays stay in cache, faster than one batch over all joints.
-    return [np.flatnonzero(_rdp_keep(t, np.ascontiguousarray(values[:, j]), tol_rad)) for j in range(values.shape[1])]
-
-
-def _rdp_keep(t: np.ndarray, v: np.ndarray, tol_rad: float) -> np.ndarray:
-    """Key mask (N,) of one joint's samples `v (N,)` at `t (N,)`.
-
-    The samples in doubt are a batch held segment by segment in time order (`idx`, `ts`, `vs`); the
-    children of a split follow each other in the same order, so dropping the new keys and the samples
-    of settled segments keeps the batch in order without sorting.
-    """
-    keep = np.zeros(v.size, dtype=bool)
-    keep[[0, -1]] = True
-    starts, ends = np.array([0]), np.array([v.size - 1])
-    idx, ts, vs = np.arange(1, v.size - 1), t[1:-1], v[1:-1]
-    while idx.size:
-        inner = ends - starts - 1
-        offsets = np.cumsum(inner) - inner  # where each segment's samples begin in the batch
-        err = np.abs(vs - _chords(t, v, starts, ends, inner, ts))
-        worst = np.maximum.reduceat(err, offsets)
-        split = worst > tol_rad
-        at = idx[_first_worst(err, worst, split, offsets, inner)]
-        s, e, o = starts[split], ends[split], offsets[split]
-        bounds = _cuts(s, at, e)
-        cut, has = bounds[:, 1:4], bounds[:, 1:4] >= 0
-        keep[cut[has]] = True
-        still = np.repeat(split, inner)
-        still[(o[:, None] + cut - s[:, None] - 1)[has]] = False
-        idx, ts, vs = idx[still], ts[still], vs[still]
-        starts, ends = _children(bounds)
-        starts, ends = starts[ends - starts > 1], ends[ends - starts > 1]
-    return keep
-
-
-def _chords(t, v, starts, ends, inner, ts) -> np.ndarray:
-    """Each batch sample's value on its segment's chord: interpolate's LINEAR expression, as playback computes it."""
-    t0, v0 = t[starts], v[starts]
-    s = (ts - np.repeat(t0, inner)) / np.repeat(t[ends] - t0, inner)
-    return np.repeat(v0, inner) + np.repeat(v[ends] - v0, inner) * s
-
-
-def _first_worst(err, worst, split, offsets, inner) -> np.ndarray:
-    """Batch position of the first sample at its segment's worst error, for each segment that splits."""
-    hits = np.flatnonzero(err == np.repeat(np.where(split, worst, np.inf), inner))
-    seg = np.searchsorted(offsets, hits, side="right") - 1
-    return hits[np.r_[True, seg[1:] != seg[:-1]]] if hits.size else hits
-
-
-def _cuts(s, at, e) -> np.ndarray:
-    """Boundaries (S, 5) ``[start, middle of a long left side or -1, worst sample, same on the right, end]``."""
-    length = e - s
-    long = length > BALANCE_MIN_SAMPLES
-    mid_left = np.where(long & (4 * (at - s) > 3 * length), (s + at) // 2, -1)
-    mid_right = np.where(long & (4 * (e - at) > 3 * length), (at + e) // 2, -1)
-    return np.column_stack([s, mid_left, at, mid_right, e])
-
-
-def _children(bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end sample of each child segment, in batch order, from `_cuts` rows."""
-    valid = bounds >= 0
-    flat, row = bounds[valid], np.nonzero(valid)[0]
-    same = row[1:] == row[:-1]
-    return flat[:-1][same], flat[1:][same]
+    return [thin(t, values[:, j], tol_rad, balance_min_samples=BALANCE_MIN_SAMPLES) for j in range(values.shape[1])]
 
 
 def _check_take(t_s, angles) -> tuple[np.ndarray, np.ndarray]:

@@ -18,9 +18,11 @@ import pytest
 pytest.importorskip("pygltflib")
 from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
 
-from controller.gltf.anim import Channel, sample_channel, thin, twist_swing  # noqa: E402
-from controller.gltf.importer import import_gltf, read_model_clips  # noqa: E402
+from controller.gltf.anim import Channel, sample_channel, twist_swing  # noqa: E402
+from controller.gltf.document import read_model_clips  # noqa: E402
+from controller.gltf.importer import import_gltf  # noqa: E402
 from controller.show import load_show  # noqa: E402
+from controller.thinning import thin  # noqa: E402
 from kinematics import load_rig  # noqa: E402
 
 from .test_gltf_import import (  # noqa: E402

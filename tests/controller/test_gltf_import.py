@@ -237,7 +237,7 @@ def test_general_rotations_fk(tmp_path):
 def test_the_turn_is_plus_90_deg_about_x():
     from scipy.spatial.transform import Rotation
 
-    from controller.gltf.importer import Y_UP_TO_Z_UP
+    from controller.gltf.frames import Y_UP_TO_Z_UP
 
     np.testing.assert_array_equal(Y_UP_TO_Z_UP, R_UP)
     np.testing.assert_allclose(R_UP[:3, :3], Rotation.from_rotvec([math.pi / 2, 0, 0]).as_matrix(), atol=1e-15)
@@ -518,7 +518,7 @@ def _chain_import(tmp_path, animations=(), mapping=CHAIN_MAPPING, out="out"):
 
 
 def test_tangent_axes_are_right_handed_relabellings():
-    from controller.gltf.importer import tangent_axes
+    from controller.gltf.frames import tangent_axes
 
     for axis in range(3):
         for sign in (1.0, -1.0):
@@ -535,7 +535,7 @@ def test_tangent_axes_are_right_handed_relabellings():
 def test_choose_tangents_rules():
     """One bone with children placed in its own (identity) frame: a child on an axis decides; none on an
     axis: their mean direction; directions that cancel: the first child's; a leaf: its parent's axis."""
-    from controller.gltf.importer import choose_tangents
+    from controller.gltf.frames import choose_tangents
 
     def frames(*points):
         out = np.tile(np.eye(4), (len(points) + 1, 1, 1))
