@@ -3,6 +3,13 @@
 One `Limiter` per command stream (`controller.stream.CommandStream` owns it). Data form: (J,) float64
 arrays, radians, rad/s, rad/s^2. The discrete time model and the exact braking bound it relies on are in
 `controller.safety`'s module docstring; the proof that it never breaks a limit is in the class docstring.
+
+Speed: a tick's arithmetic is a few dozen operations per joint, and as numpy ufuncs on (J,) arrays each
+costs its call overhead (~0.4 us), ~19 us a tick for 24 joints: more than a third of what a `--fast` sim
+tick costs beside the physics. `_step_joints` therefore runs joint by joint, compiled by numba when it is
+there (~1.7 us a tick), plain Python otherwise (the same code: slower, never different). It performs the
+same IEEE operations in the same order as the vectorized formulation it replaced, which the tests keep
+(tests/controller/limiter_reference.py) and compare with it command for command.
 """
 
 from __future__ import annotations
@@ -83,19 +90,14 @@ class Limiter:
         # multiplications by dt on the hot path: |s - s_prev| <= hs = max_accel*dt^2,
         # |s| <= max_speed*dt, and the braking bound becomes s_max(d) = d/m + hs*(m - 1)/2.
         hs = limits.max_accel * dt * dt
-        self._lower = limits.lower
-        self._upper = limits.upper
-        self._hs_credible = _readonly(hs * (1.0 + _CREDIBLE_SLACK))
-        self._hh = _readonly(np.stack([-hs, hs]))  # (2, J): the acceleration window about s_prev
-        self._smax2 = _readonly(np.stack([limits.max_speed * dt] * 2))  # (2, J)
-        self._ul = _readonly(np.stack([limits.upper, -limits.lower]))  # (2, J)
-        self._sign = _readonly(np.array([[1.0], [-1.0]]))  # (2, 1)
-        # Stacked braking problem (3, J): rows = room to upper, room to lower, gap to target.
+        # The kernel's constants are private writable copies: one array type for its one compiled signature.
+        self._lo, self._hi = limits.lower.copy(), limits.upper.copy()
+        self._hs = hs.copy()  # the acceleration window about s_prev is [s_prev - hs, s_prev + hs]
+        self._hs_credible = hs * (1.0 + _CREDIBLE_SLACK)
+        self._smax = limits.max_speed * dt
+        # The braking problems (room to upper, room to lower, gap to target) each solve
         # m = floor(sqrt(2*d/hs + 1/4) + 1/2), the same m as in the module docstring.
-        self._k2 = _readonly(np.broadcast_to(2.0 / hs, (3, n)).copy())
-        self._quarter = _readonly(np.full((3, n), 0.25))
-        self._half = _readonly(np.full((3, n), 0.5))
-        self._one = _readonly(np.ones((3, n)))
+        self._k2 = 2.0 / hs
         # Rounding margin: a command is a float64, so each tick's step is realised only to
         # about one ulp of the position, and a step's error u moves F by up to m*u. The
         # braking bound is therefore taken as d/m + (m - 1)*(hs/2 - kappa), which leaves a
@@ -105,21 +107,9 @@ class Limiter:
         scale = max(1.0, float(np.abs(limits.lower).max()), float(np.abs(limits.upper).max()))
         kappa = _ROUNDING_ULPS * np.finfo(np.float64).eps * (scale + limits.max_speed * dt)
         kappa = np.minimum(kappa, 0.25 * hs)
-        self._brake_slope = _readonly(np.broadcast_to(0.5 * hs - kappa, (3, n)).copy())
+        self._brake_slope = 0.5 * hs - kappa
         self._ulp_slack = float(_ROUNDING_ULPS * np.finfo(np.float64).eps * (scale + float(limits.max_speed.max()) * dt))
-        # Scratch buffers and their row views, made once: the per-tick code allocates little.
-        self._pp = np.empty((2, n))
-        self._ends = np.empty((2, n))
-        self._ends_rows = (self._ends[0], self._ends[1])
-        self._q = np.empty((3, n))
-        self._q_rows = (self._q[:2], self._q[2])
-        self._m = np.empty((3, n))
-        self._sb = np.empty((3, n))
-        self._sb_rows = (self._sb[:2], self._sb[2])
-        self._sl = np.empty((2, n))
-        self._sl_rows = (self._sl[0], self._sl[1])
-        self._w = np.empty((2, n))
-        self._w_rows = (self._w[0], self._w[1])
+        self._kernel = _compiled_step()
         self._warned = False
         self._held = None  # joints whose target was a stand-in this tick
         self.reset(position, velocity)
@@ -182,7 +172,7 @@ class Limiter:
 
     def step(self, target) -> np.ndarray:
         """Next command (J,) rad toward ``target`` (J,) rad; never NaN or inf."""
-        t = np.asarray(target, dtype=np.float64)
+        t = np.array(target, dtype=np.float64)  # a private contiguous copy: the kernel's one array type
         if t.shape != self._shape:
             raise ValueError(f"Limiter.step: expected target shape {self._shape}, got {t.shape}")
         self._held = None
@@ -191,63 +181,94 @@ class Limiter:
         elif not self._seen_all:
             self._seen[:] = True
             self._seen_all = True
-        p = self._p
+        cmd = np.empty(self._n)
+        s = np.empty(self._n)
+        self._kernel(t, self._lo, self._hi, self._hs, self._hs_credible, self._smax, self._k2,
+                     self._brake_slope, self._ulp_slack, self._p, self._s, self._tgt, self._st, cmd, s)
+        if self._held is not None:  # a stand-in target has no motion to follow next tick (NaN compares false)
+            self._st[self._held] = np.nan
+        self._p, self._s = cmd, s  # new arrays: a `position` handed out earlier stays what it was
+        return cmd.copy()
 
-        tgt = np.minimum(np.maximum(t, self._lower), self._upper)
-        st = tgt - self._tgt  # the target's own step this tick
-        land = tgt - p  # the step that lands on the target this tick
-        # Follow the target's motion while it is one (its step changes by <= hs), else hold it.
-        vt = st * (np.abs(st - self._st) <= self._hs_credible)
+
+def _step_joints(t, lower, upper, hs, hs_credible, smax, k2, slope, ulp_slack, p, s_prev, tgt, st, cmd, s):
+    """One tick of every joint: the command `cmd` (J,) and its step `s` (J,) (out); `tgt`, `st` updated in place.
+
+    t : (J,) finite targets. p, s_prev : (J,) the last command and its step (rad a tick). tgt, st : (J,) the
+    last clamped target and its step. Per joint j (the class docstring's rule, in steps s = v*dt):
+    the target is clamped into the range; its step is followed while it changes by at most hs (a motion,
+    not a jump); the braking bound d/m + (m - 1)*slope to the upper end, to the lower end (each taken at
+    the present position when it is beyond it) and to the target gives the speed window S and the
+    time-optimal approach; the acceleration window W = s_prev -+ hs is applied last, in position space;
+    within rounding's size of a range end the range wins. Each line is the IEEE operation, in the order,
+    of the vectorized formulation (tests/controller/limiter_reference.py).
+    """
+    for j in range(t.shape[0]):
+        pj, lo, hi, smax_j, k2_j, slope_j = p[j], lower[j], upper[j], smax[j], k2[j], slope[j]
+        x = t[j]
+        x = lo if x < lo else x
+        x = hi if x > hi else x
+        st_j = x - tgt[j]  # the target's own step this tick
+        land = x - pj  # the step that lands on the target this tick
+        vt = st_j * (1.0 if abs(st_j - st[j]) <= hs_credible[j] else 0.0)
         rel = land - vt
-
-        pp, ends, q, m, sb, sl, w = self._pp, self._ends, self._q, self._m, self._sb, self._sl, self._w
-        np.multiply(p, self._sign, out=pp)  # (2, J): [p, -p]
         # [max(upper, p), -min(lower, p)]: a start outside the range takes the present
         # position as the end it is beyond, so the commands never move further out.
-        np.maximum(self._ul, pp, out=ends)
-        q01, q2 = self._q_rows
-        np.subtract(ends, pp, out=q01)
-        np.abs(rel, out=q2)
-        np.multiply(q, self._k2, out=m)
-        m += self._quarter
-        np.sqrt(m, out=m)
-        m += self._half
-        np.floor(m, out=m)
-        np.divide(q, m, out=sb)
-        m -= self._one
-        m *= self._brake_slope
-        sb += m  # (3, J): largest steps that can still stop at upper, at lower, at the target
-        sb01, sb2 = self._sb_rows
-
+        end_hi = hi if hi > pj else pj
+        end_lo = -lo if -lo > -pj else -pj
+        q0, q1, q2 = end_hi - pj, end_lo - (-pj), abs(rel)
+        m0 = math.floor(math.sqrt(q0 * k2_j + 0.25) + 0.5)
+        m1 = math.floor(math.sqrt(q1 * k2_j + 0.25) + 0.5)
+        m2 = math.floor(math.sqrt(q2 * k2_j + 0.25) + 0.5)
+        sb0 = q0 / m0 + (m0 - 1.0) * slope_j  # largest steps that can still stop at upper,
+        sb1 = q1 / m1 + (m1 - 1.0) * slope_j  # at lower,
+        sb2 = q2 / m2 + (m2 - 1.0) * slope_j  # and at the target
         # Desired: land on the target if its motion can be matched next tick (|rel| <= hs
         # gives sb2 == |rel|), else the time-optimal approach in the target's frame.
-        v = np.copysign(sb2, rel)
-        v += vt
+        v = math.copysign(sb2, rel) + vt
         # clip(clip(desired, S), W): the point of W∩S nearest desired; where W and S do not
-        # meet (start states only) the point of W nearest S, i.e. full deceleration. S is
-        # applied in step space, W last and in position space, so that the clamp to the
-        # range (which only removes rounding) can never cut a forced deceleration.
-        np.minimum(sb01, self._smax2, out=sl)
-        sl0, sl1 = self._sl_rows
-        np.negative(sl1, out=sl1)
-        np.maximum(v, sl1, out=v)
-        np.minimum(v, sl0, out=v)
-        cmd = p + v
-        e0, e1 = self._ends_rows
-        np.negative(e1, out=e1)
-        np.maximum(cmd, e1, out=cmd)
-        np.minimum(cmd, e0, out=cmd)
-        coast = p + self._s  # where the joint goes at its present velocity
-        np.add(self._hh, coast, out=w)
-        w0, w1 = self._w_rows
-        np.maximum(cmd, w0, out=cmd)
-        np.minimum(cmd, w1, out=cmd)
+        # meet (start states only) the point of W nearest S, i.e. full deceleration.
+        up = sb0 if sb0 < smax_j else smax_j
+        down = -(sb1 if sb1 < smax_j else smax_j)
+        v = down if v < down else v
+        v = up if v > up else v
+        c = pj + v
+        c = -end_lo if c < -end_lo else c
+        c = end_hi if c > end_hi else c
+        coast = pj + s_prev[j]  # where the joint goes at its present velocity
+        w_lo, w_hi = -hs[j] + coast, hs[j] + coast
+        c = w_lo if c < w_lo else c
+        c = w_hi if c > w_hi else c
         # W can put a command some ulps past a range end (its bounds are sums that round); only
         # there, and only by rounding's size, does the range win: a command is never outside it.
-        np.minimum(cmd, np.where(cmd - self._upper <= self._ulp_slack, self._upper, cmd), out=cmd)
-        np.maximum(cmd, np.where(self._lower - cmd <= self._ulp_slack, self._lower, cmd), out=cmd)
-        self._s = cmd - p
-        self._p = cmd
-        self._tgt = tgt
-        self._st = st if self._held is None else np.where(self._held, np.nan, st)
-        return cmd.copy()
+        if c > hi and c - hi <= ulp_slack:
+            c = hi
+        if c < lo and lo - c <= ulp_slack:
+            c = lo
+        cmd[j] = c
+        s[j] = c - pj
+        tgt[j] = x
+        st[j] = st_j
+
+
+_KERNEL = None
+
+
+def _compiled_step():
+    """`_step_joints` compiled by numba (imported here, on the first Limiter: `puppetrig check` never pays),
+    cached on disk; the plain function where numba cannot be imported."""
+    global _KERNEL
+    if _KERNEL is None:
+        try:
+            import numba
+        except ImportError:  # numba is a dependency, but a platform without its wheels still plays safely
+            logger.warning("safety: numba is not available; the limiter runs as plain Python (slower)")
+            _KERNEL = _step_joints
+        else:
+            # One explicit signature, compiled (or loaded from the disk cache) now, at the first Limiter:
+            # before a stream's schedule starts, so the first tick is not late by a compile.
+            # error_model="numpy": IEEE results for the divisions (m >= 1, so none is by zero anyway).
+            vec = numba.float64[::1]
+            signature = numba.void(*([vec] * 8), numba.float64, *([vec] * 6))
+            _KERNEL = numba.njit(signature, cache=True, nogil=True, error_model="numpy")(_step_joints)
+    return _KERNEL

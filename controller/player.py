@@ -31,7 +31,7 @@ from controller.stream import CommandStream, ticks_for
 
 log = logging.getLogger(__name__)
 
-BLOCK_TICKS = 256         # the show is sampled this many ticks ahead at a time
+BLOCK_TICKS = 1024        # the show is sampled this many ticks ahead at a time (a call costs ~1 ms + 4 us a tick)
 LIMITED_ATOL_RAD = 1e-9   # a command this far from the show's target counts as limited
 EXIT_START_REFUSED = 3    # a joint far outside its range: mounting or calibration
 EXIT_FAULT = 4            # the backend failed or a servo fault stopped the show
@@ -165,25 +165,23 @@ class Player:
     def _play(self, stream: CommandStream, log_file: TickLog | None) -> None:
         start_s, end_s = self._show_span()
         stream.start()
-        first = self._sample(np.array([start_s]))[0]
-        soft = stream.soft_start(first, speed_fraction=self.options.soft_start_fraction)
-        n_soft, dt = len(soft), self.rig.dt
+        dt = self.rig.dt
         step_s = dt * self.options.speed
+        block_start, block = 0, self._sample(start_s + np.arange(BLOCK_TICKS) * step_s)
+        soft = stream.soft_start(block[0], speed_fraction=self.options.soft_start_fraction)
+        n_soft = len(soft)
         n_total = n_soft + ticks_for(end_s - start_s, step_s)
         self.report.soft_start_ticks = n_soft
-        block_start, block = -BLOCK_TICKS, None
         stream.reschedule(restart_time=True)  # tick 0 is due once the plan is made, not before
         while True:
             tick = stream.wait(last=n_total - 1)
             i = tick.index
-            if i >= n_total:
-                return
             if i < n_soft:
                 show_t, target = (i - n_soft) * dt + start_s, soft[i]
             else:
                 k = i - n_soft
                 show_t = start_s + k * step_s
-                if k >= block_start + BLOCK_TICKS:
+                if k >= block_start + BLOCK_TICKS:  # skipped past the block sampled ahead
                     block_start = k
                     block = self._sample(start_s + (k + np.arange(BLOCK_TICKS)) * step_s)
                 target = block[k - block_start]
@@ -201,6 +199,9 @@ class Player:
                 return
             if i == n_total - 1:
                 return
+            if i + 1 - n_soft == block_start + BLOCK_TICKS:  # the next block, sampled after this tick's write
+                block_start += BLOCK_TICKS
+                block = self._sample(start_s + (block_start + np.arange(BLOCK_TICKS)) * step_s)
 
     def _account(self, tick, show_t: float, command, target) -> None:
         r = self.report

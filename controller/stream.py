@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -45,11 +45,10 @@ AT_REST_RAD_S = 1e-9      # a joint slower than this has stopped
 ON_LATE = ("skip", "shift")
 
 
-@dataclass(frozen=True)
-class Tick:
+class Tick(NamedTuple):
     """When a tick ran. index : its number since `start` (skipped ticks counted). t_s : clock seconds since
     the start. lateness_s : how far past its deadline it began. skipped : whole ticks skipped before it.
-    late : lateness beyond `LATE_FRACTION` of a tick."""
+    late : lateness beyond `LATE_FRACTION` of a tick. (A NamedTuple: made every tick, it must be cheap.)"""
 
     index: int
     t_s: float

@@ -70,6 +70,10 @@ class SimBackend(Backend):
         self._motor_damping = self.model.dof_damping[self._dof_adr].copy()
         self._kp = self.model.actuator_gainprm[self._act_ids, 0].copy()
         self._torque = np.ones(self.rig.n_joints, dtype=bool)  # as compiled
+        # The per-tick reads and writes: slices where the addresses run in order (every rig sim/model.py
+        # builds), which numpy copies several times faster than fancy indexing.
+        self._qpos_at, self._dof_at, self._act_at = (_as_slice(a) for a in (self._qpos_adr, self._dof_adr,
+                                                                          self._act_ids))
         self._steps = 0
         self.data.qpos[self._qpos_adr] = self.start
         self.data.ctrl[self._act_ids] = np.clip(self.start, self._ctrl_lo, self._ctrl_hi)
@@ -105,9 +109,9 @@ class SimBackend(Backend):
 
     def read_state(self) -> ServoState:
         _, data = self._live()
-        return ServoState(position=data.qpos[self._qpos_adr].copy(),
-                          velocity=data.qvel[self._dof_adr].copy(),
-                          torque=data.actuator_force[self._act_ids].copy())
+        return ServoState(position=data.qpos[self._qpos_at].copy(),
+                          velocity=data.qvel[self._dof_at].copy(),
+                          torque=data.actuator_force[self._act_at].copy())
 
     def write_goals(self, angles) -> None:
         _, data = self._live()
@@ -115,7 +119,8 @@ class SimBackend(Backend):
         if angles.shape != (self.rig.n_joints,):
             raise ValueError(f"goals must have shape ({self.rig.n_joints},) for rig {self.rig.name!r} "
                              f"(joints {', '.join(self.rig.joint_names)}), got {angles.shape}")
-        data.ctrl[self._act_ids] = np.clip(angles, self._ctrl_lo, self._ctrl_hi)
+        # np.minimum / np.maximum rather than np.clip: the same numbers for 1/3 of the per-tick cost.
+        data.ctrl[self._act_at] = np.minimum(np.maximum(angles, self._ctrl_lo), self._ctrl_hi)
 
     # --- end states ----------------------------------------------------------------------
     def hold(self) -> None:
@@ -140,3 +145,10 @@ class SimBackend(Backend):
         if not on:
             data.actuator_force[act] = 0.0  # until the next step recomputes it
         self._torque[mask] = bool(on)
+
+
+def _as_slice(addresses: np.ndarray):
+    """`addresses` (n,) int as the slice it equals when they run up by one, else unchanged."""
+    if len(addresses) and np.array_equal(addresses, np.arange(addresses[0], addresses[0] + len(addresses))):
+        return slice(int(addresses[0]), int(addresses[0]) + len(addresses))
+    return addresses

@@ -46,17 +46,30 @@ def run() -> list[tuple[str, str]]:
 
 
 def _fast_play(show) -> list[tuple[str, str]]:
-    """`puppetrig play bow --backend sim --fast`: Player on SimulatedClock, model build included."""
+    """`puppetrig play bow --backend sim --fast`: Player on SimulatedClock, model build included; and what
+    the player, stream and limiter cost a tick beyond the physics (the build and mj_step taken out, each
+    measured on its own in the same run)."""
     walls, report = [], None
     for _ in range(PLAYS):
         start = time.perf_counter()
         report = Player(show, SimBackend(show.rig), clock=SimulatedClock()).run()
         walls.append(time.perf_counter() - start)
     wall = float(np.median(walls))
+    build = median_seconds(lambda: SimBackend(show.rig).open(), repeat=PLAYS, warmup=1)
+    backend = SimBackend(show.rig)
+    backend.open()
+    backend.data.ctrl[:] = 0.5 * (show.rig.lower + show.rig.upper)  # moving and loaded, as in _mj_step
+    ensure_headless_gl()
+    import mujoco
+
+    steps = median_seconds(lambda: mujoco.mj_step(backend.model, backend.data, 5), repeat=15, number=200)
     show_s = report.ticks * show.rig.dt  # the soft start and the show
+    beyond = (wall - build) / report.ticks - steps
     return [(f"sim --fast, hero bow ({show_s:.2f} s, {report.ticks} ticks): wall", fmt(wall)),
             ("  real-time factor (show s / wall s)", f"{show_s / wall:.1f}x"),
-            ("  per 100 Hz tick (5 physics steps, player, safety)", fmt(wall / report.ticks))]
+            ("  per 100 Hz tick (5 physics steps, player, safety)", fmt(wall / report.ticks)),
+            ("  of which the model build, once", fmt(build)),
+            ("  player + stream + limiter a tick, beyond 5 mj_steps and the build", fmt(beyond))]
 
 
 def _mj_step(rig) -> list[tuple[str, str]]:
