@@ -1,92 +1,26 @@
-"""The reference limiter for the tests: the vectorized numpy Limiter as it was before it was compiled (issue 12).
+"""The reference limiter for the tests: the vectorized numpy tick the Limiter had before it was compiled (issue 12).
 
-controller/limiter.py runs the same arithmetic joint by joint in a numba kernel; this numpy route is the
-independent check that the compiled one gives the same commands, bit for bit, on every input.
-
-(Original docstring:) The stateful limiter: each tick's command toward a target, inside range, speed and acceleration.
-
-One `Limiter` per command stream (`controller.stream.CommandStream` owns it). Data form: (J,) float64
-arrays, radians, rad/s, rad/s^2. The discrete time model and the exact braking bound it relies on are in
-`controller.safety`'s module docstring; the proof that it never breaks a limit is in the class docstring.
+controller/limiter.py runs the same arithmetic joint by joint in a numba kernel (`_step_joints`); this
+numpy route, on the same Limiter state, is the independent check that the compiled one gives the same
+commands, bit for bit, on every input (tests/controller/test_limiter.py).
 """
 
 from __future__ import annotations
 
-import logging
 import math
 
 import numpy as np
 
-from controller.safety import Limits, _as_vector, _readonly
+from controller.limiter import _CREDIBLE_SLACK, _ROUNDING_ULPS, Limiter
+from controller.safety import _readonly
 
-logger = logging.getLogger("controller.safety")  # the safety layer's log name, which users filter on
 
-# A target velocity that changes by more than h per tick is a jump, not a motion to follow;
-# this slack keeps rounding in the difference quotients from calling a feasible motion a jump.
-_CREDIBLE_SLACK = 1e-6
+class NumpyLimiter(Limiter):
+    """`Limiter` with its tick as (2, J) and (3, J) numpy array operations, as it was written first."""
 
-# Ulps of the position scale kept as braking margin per tick of a stop (see Limiter.__init__).
-_ROUNDING_ULPS = 8.0
-
-class NumpyLimiter:
-    """Stateful limiter, one per command stream: each ``step(target)`` returns the next command.
-
-    limits : Limits for J joints.  dt : tick in seconds.
-    position : (J,) rad, where the stream starts (the present servo pose).
-    velocity : (J,) rad/s, its velocity (default 0: at rest).
-
-    After each step, ``position`` (J,) is the last command and ``velocity`` (J,) its
-    velocity ``(cmd - prev_cmd)/dt``; both read-only.
-
-    Each tick, per joint, the new velocity v is chosen inside the intersection of
-      W = [v_prev - h, v_prev + h]                    (acceleration, h = max_accel*dt)
-      S = [-max_speed, max_speed] ∩ [v_lo, v_up]      (speed; braking room to both range ends)
-    with ``v_up = v_max(upper - cmd)`` and ``v_lo = -v_max(cmd - lower)`` (module docstring),
-    as the point of W∩S nearest a desired velocity:
-    - the target's velocity vt = (target - prev_target)/dt is followed while it changes by
-      at most h per tick (a feasible motion); a bigger change is a jump, and vt = 0;
-    - desired = vt + sign(r)*v_max(|r|*dt), r = (target - cmd)/dt - vt: the discrete
-      time-optimal approach in the target's frame, the fastest that can still match the
-      target without overshoot. For |r| <= h this is exactly (target - cmd)/dt: it lands on
-      the target this tick, so a feasible target trajectory comes out unchanged.
-
-    Why W∩S is never empty for a state the limiter reached itself: the last tick chose
-    v_prev in S, so ``cmd + D(v_prev) <= upper``, ``cmd - D(-v_prev) >= lower`` and
-    ``|v_prev| <= max_speed``. Take v* = v_prev moved toward 0 by at most h, which is in W.
-    Then ``|v*| <= |v_prev|`` (speed). For v_prev >= h, ``v*·dt + D(v*) = D(v_prev)``
-    (the fastest stop from v_prev is one tick at v* and then the fastest stop from v*), and
-    for 0 <= v_prev < h, v* = 0 costs 0 <= D(v_prev); so v* <= v_up. Toward the other end
-    v* >= 0 needs only cmd >= lower, which holds. v_prev < 0 is the mirror image. Under
-    float rounding the same induction holds with the margin described in ``__init__``.
-
-    Start states the limiter did not reach itself (a fresh ``reset``):
-    - Outside [lower, upper] (a slightly mis-read servo): the end it is beyond is taken at
-      the present position (``max(upper, cmd)``), so the commands never move further out
-      and come back toward the range at allowed speed and acceleration.
-    - A velocity too high to stop in range, or above max_speed: W and S do not meet, and the
-      acceleration limit wins (a servo cannot change speed faster anyway): the joint
-      decelerates at max_accel (the point of W nearest S). It may pass the range end by the
-      overshoot this cannot avoid; the rule above then turns it back once it has stopped.
-    NaN/inf in a target: that joint holds its last finite target (or its present command if
-    it never had one) and counts as a jump; a warning is logged once per limiter. A target
-    outside the range aims at the clamped target. The commands are never NaN or inf.
-    """
-
-    def __init__(self, limits: Limits, dt: float, position, velocity=None) -> None:
-        if not isinstance(limits, Limits):
-            raise TypeError(f"Limiter: limits must be a Limits, not {type(limits).__name__}")
-        dt = float(dt)
-        if not (math.isfinite(dt) and dt > 0):
-            raise ValueError(f"Limiter: dt must be a finite number of seconds > 0, not {dt}")
-        self.limits = limits
-        self.dt = dt
-        n = limits.n_joints
-        self._n = n
-        self._shape = (n,)
-        self._inv_dt = 1.0 / dt
-        # Internally velocities are kept as steps per tick, s = v*dt (rad), which saves the
-        # multiplications by dt on the hot path: |s - s_prev| <= hs = max_accel*dt^2,
-        # |s| <= max_speed*dt, and the braking bound becomes s_max(d) = d/m + hs*(m - 1)/2.
+    def __init__(self, limits, dt, position, velocity=None) -> None:
+        super().__init__(limits, dt, position, velocity)
+        dt, n = self.dt, self._n
         hs = limits.max_accel * dt * dt
         self._lower = limits.lower
         self._upper = limits.upper
@@ -125,65 +59,6 @@ class NumpyLimiter:
         self._sl_rows = (self._sl[0], self._sl[1])
         self._w = np.empty((2, n))
         self._w_rows = (self._w[0], self._w[1])
-        self._warned = False
-        self._held = None  # joints whose target was a stand-in this tick
-        self.reset(position, velocity)
-
-    def reset(self, position, velocity=None) -> None:
-        """Restart the stream at ``position`` (J,) rad with ``velocity`` (J,) rad/s (default 0)."""
-        n = self._n
-        pos = _as_vector(position, n, "Limiter position")
-        vel = np.zeros(n) if velocity is None else _as_vector(velocity, n, "Limiter velocity")
-        self._p = pos
-        self._s = vel * self.dt
-        # The last target used (clamped, finite) and its step: the target counts as moving
-        # with that velocity while its step changes by at most hs per tick.
-        self._tgt = pos.copy()
-        self._st = self._s.copy()
-        self._seen = np.zeros(n, dtype=bool)  # joints that have had a finite target
-        self._seen_all = False
-
-    def reset_joints(self, joints, position) -> None:
-        """Restart only the masked joints (J,) bool at ``position`` (J,) rad, at rest; the others go on.
-
-        For a joint whose torque was off (moved by hand): its stream restarts where the hand left it.
-        """
-        mask = np.asarray(joints, dtype=bool)
-        pos = _as_vector(position, self._n, "Limiter position")
-        self._p = np.where(mask, pos, self._p)
-        self._s = np.where(mask, 0.0, self._s)
-        self._tgt = np.where(mask, pos, self._tgt)
-        self._st = np.where(mask, 0.0, self._st)
-
-    @property
-    def position(self) -> np.ndarray:
-        """(J,) rad, the last command (read-only)."""
-        return _readonly(self._p.view())
-
-    @property
-    def velocity(self) -> np.ndarray:
-        """(J,) rad/s, the last command's velocity (cmd - prev_cmd)/dt."""
-        return _readonly(self._s * self._inv_dt)
-
-    def _fill_nonfinite(self, target: np.ndarray) -> np.ndarray:
-        finite = np.isfinite(target)
-        if finite.all():  # only an overflow in the fast check
-            self._held = None
-            return target
-        if not self._warned:
-            self._warned = True
-            logger.warning(
-                "safety: non-finite target for joints %s; holding the last finite target "
-                "(logged once per Limiter)",
-                np.flatnonzero(~finite).tolist(),
-            )
-        hold = np.where(self._seen, self._tgt, self._p)
-        self._seen |= finite
-        self._seen_all = bool(self._seen.all())
-        # A stand-in target has no motion to follow, this tick or the next (NaN compares false).
-        self._st = np.where(finite, self._st, np.nan)
-        self._held = ~finite
-        return np.where(finite, target, hold)
 
     def step(self, target) -> np.ndarray:
         """Next command (J,) rad toward ``target`` (J,) rad; never NaN or inf."""
