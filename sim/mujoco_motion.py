@@ -18,7 +18,7 @@ Each ``motion(bank, dt_s)`` (the emulator's real-time step, about 1 ms):
    (`EmulatedServo.limits`: Profile Velocity / Acceleration, Velocity Limit, the no-load speed, time-based
    profiles), read once a call: what `Command` carries, without building one per servo and step.
 3. profile: as a Dynamixel, the motor chases a profile of the goal, not the goal: per servo a trapezoid
-   (`sim.servo_emulator.trapezoid_step`) from where the profile is toward Goal Position, replanned from
+   (`sim.servo_profile.trapezoid_step`) from where the profile is toward Goal Position, replanned from
    its present speed when the goal changes. Its ticks become joint radians (`ServoMap.to_angles`) and the
    position actuator's ``ctrl`` (clipped to the joint range). Velocity mode ramps the profile's speed to
    Goal Velocity instead.
@@ -63,7 +63,9 @@ from controller.dynamixel.tables import (
 from controller.dynamixel.servo_map import ServoMap
 from kinematics import Rig
 
-from sim.servo_emulator import POSITION_MODES, EmulatedServo, ServoBank, trapezoid_step
+from sim.emulated_servo import EmulatedServo
+from sim.servo_emulator import ServoBank
+from sim.servo_profile import POSITION_MODES, trapezoid_step
 
 __all__ = ["MAX_CATCH_UP_S", "STALL_CURRENT_A", "MujocoMotion", "MujocoServos", "current_per_nm"]
 

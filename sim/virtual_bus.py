@@ -1,12 +1,12 @@
 """A virtual Dynamixel bus: emulated servos behind a pseudo-terminal that dynamixel_sdk opens like a U2D2.
 
-Data form: a `VirtualBus` owns one emulator process. ``bus.port`` is the slave side of a
-pseudo-terminal (``/dev/pts/N``, raw mode); the process reads the master side, cuts the
-bytes into packets with `protocol.PacketParser` (a partial packet is dropped after the
-inter-byte timeout), answers with a `sim.servo_emulator.ServoBank` and steps the servos'
-motion in real time, every ``step_s`` (1 ms). The test or CLI in this process talks to it
-over a pipe: ``bus.servo(1).read(Item.GOAL_POSITION)``,
-``bus.move_by_hand(1, 2100)``, ``bus.drop_replies(1)``, ``bus.inject("heat", 1, 90)``.
+Data form: a `VirtualBus` owns one emulator process (`sim.emulator_process`). ``bus.port`` is the
+slave side of a pseudo-terminal (``/dev/pts/N``, raw mode); the process reads the master side,
+answers with a `sim.servo_emulator.ServoBank` and steps the servos' motion in real time, every
+``step_s`` (1 ms), with the wire's timing if asked (``wire_timing``, ``latency_ms``: see
+`sim.emulator_process`). The test or CLI in this process talks to it over a pipe:
+``bus.servo(1).read(Item.GOAL_POSITION)``, ``bus.move_by_hand(1, 2100)``, ``bus.drop_replies(1)``,
+``bus.inject("heat", 1, 90)``.
 
 Why a process, and how it starts: dynamixel_sdk's ``rxPacket`` busy-waits, so an emulator
 thread would fight it for the GIL and answer late. The process is a fresh interpreter
@@ -17,62 +17,32 @@ the parent (other buses' pseudo-terminals, open serial ports: an inherited copy 
 port open after its owner closed it) and forking a process with threads is unsafe. Not
 multiprocessing's "spawn" start method either: it re-runs the parent's ``__main__`` script
 in the child, so a script without an ``if __name__ == "__main__":`` guard would start
-buses without end. The child creates the pseudo-terminal itself, so the parent holds no fd
-of it, and keeps the slave side open too, so the master never reads EIO while the host
-closes and reopens the port. It ignores SIGINT (Ctrl-C is the parent's to handle) and
-exits when the pipe closes, so it cannot outlive its parent.
-
-Wire timing (``wire_timing=True``): the bus is one half-duplex wire, busy with one packet at
-a time. The host's bytes take the wire when they arrive or when it is next free (a Sync Write
-the host sent just before a read still holds it: 10 bits a byte at the host's baud rate); a
-reply follows the instruction's last byte after the servo's Return Delay Time, takes its own
-bytes' time (each servo of a sync read after the one before), and is visible to the host
-``latency_ms`` after its last byte (the USB adapter's latency timer, once per reply; 0 by
-default, 16 on an unconfigured FTDI). So a cycle of Sync Write + Fast Sync Read takes
-(write + read + reply bytes) x 10 / baud + latency, the limit ``tests/benchmarks/bench_bus.py``
-measures against. A delay fault holds its reply back without keeping the wire busy for the
-next instruction. Without wire timing replies are written as soon as they exist (plus
-``latency_ms``). The host's baud rate is read from the pseudo-terminal's termios: servos set
-to another rate do not hear, as on a real bus.
-
-The loop spends little time on its own: the servos' present values are worked out only when
-read (`sim.servo_emulator`), a motion step is put off while a reply is about to be due (its
-time is made up on the next step), and the last ``SPIN_S`` before a reply's due time is
-spent polling rather than in a timed sleep that would wake up late (only before the last reply
-of a Sync Read's train: the host is still reading the ones before).
+buses without end. The child makes the pseudo-terminal itself, so the parent holds no fd of
+it, and exits when the pipe closes (`sim.emulator_process`).
 
 Start one with ``with VirtualBus({1: "XM430-W350"}) as bus:`` or
 ``VirtualBus.from_rig(rig)``; close it with the ``with`` block or `close` (never
-``__del__``). `main` is ``puppetrig emulate RIG``.
+``__del__``). ``puppetrig emulate RIG`` (``controller/cli/emulate.py``) serves one until Ctrl-C.
 """
 
 from __future__ import annotations
 
-import gc
-import heapq
 import logging
 import os
 import pickle
-import selectors
-import signal
 import socket
 import subprocess
 import sys
-import termios
 import threading
-import time
-import traceback
-import tty
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from typing import Any
 
-from controller.dynamixel import protocol
-from controller.dynamixel.protocol import INTER_BYTE_TIMEOUT_S
 from controller.dynamixel.tables import Item
 
-from sim.servo_emulator import Command, ServoBank, bank_from_models
+from sim.emulator_process import FAULTS, EmulatorConfig, VirtualBusError
+from sim.servo_emulator import ServoBank, bank_from_models
+from sim.servo_profile import Command
 
 __all__ = [
     "FAULTS",
@@ -85,300 +55,9 @@ log = logging.getLogger(__name__)
 
 DEFAULT_BAUD = 1_000_000
 DEFAULT_STEP_S = 1e-3
-BITS_PER_BYTE = 10  # start bit, 8 data bits, stop bit
 START_TIMEOUT_S = 30.0  # a spawned interpreter on a loaded CI machine
 CALL_TIMEOUT_S = 10.0
-# Waking from a timed sleep is late by 15-30 us with the timer slack at 1 us (70-100 us at Linux's
-# default 50 us), more on a busy machine; the last SPIN_S before a reply's due time is spent
-# polling instead, so wire timing is not longer than asked.
-SPIN_S = 0.15e-3
-PR_SET_TIMERSLACK, TIMER_SLACK_NS = 29, 1000
-# A motion step (Python, all servos) is not started this close to a reply's due time, on top of
-# its own measured cost, so that it cannot make the reply late; it runs just after the reply.
-STEP_GUARD_S = 0.1e-3
-MAX_STEP_DEFER_S = 5e-3  # ... but a step never waits longer than this past its time
-MAX_STEP_COST_S = 1e-3  # a step that took longer was preempted, not slow: the guard does not grow past it
 CLOSE_TIMEOUT_S = 2.0
-EMULATOR_NICE = -10
-_MAX_PENDING_BYTES = 1 << 16  # replies nobody reads are dropped past this
-
-# Bank methods the parent may call (inject and friends), and servo methods.
-FAULTS = ("drop_replies", "corrupt_next_crc", "delay_replies", "clear_faults", "vanish", "reappear",
-          "raise_hardware_error", "heat")
-_BANK_CALLS = frozenset(FAULTS) | {"set_present_position_ticks", "set_state", "commands", "stats"}
-_SERVO_CALLS = frozenset({"read", "write", "read_bytes", "write_bytes", "reboot", "factory_reset",
-                          "set_present_position_ticks", "raise_hardware_error", "heat", "command", "snapshot"})
-
-# termios speed constant -> bits per second, for the rates this platform has.
-_SPEEDS: dict[int, int] = {
-    getattr(termios, f"B{bps}"): bps
-    for bps in (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600, 1000000,
-                1152000, 1500000, 2000000, 2500000, 3000000, 3500000, 4000000)
-    if hasattr(termios, f"B{bps}")
-}
-
-
-class VirtualBusError(RuntimeError):
-    """The emulator process failed to start, died, or stopped answering its control pipe."""
-
-
-@dataclass(frozen=True)
-class _Config:
-    models: dict[int, str]
-    positions_ticks: dict[int, float]
-    baud: int
-    wire_timing: bool
-    latency_s: float
-    step_s: float
-    motion: Callable[[ServoBank], Any] | None
-
-
-# --- The emulator process ---------------------------------------------------------------------------------
-def _child_main(fd: int) -> None:
-    """Entry point of the emulator process: ``python -c "...; _child_main(FD)"``, FD its end of the pipe."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's; it closes us over the pipe
-    try:
-        # Servos are hardware of their own: on a busy machine the emulator should still answer
-        # within dynamixel_sdk's 34 ms. Only where allowed (root, CAP_SYS_NICE); else as is.
-        os.setpriority(os.PRIO_PROCESS, 0, EMULATOR_NICE)
-    except OSError:
-        pass
-    _tighten_timer_slack()
-    conn = Connection(fd)
-    code = 0
-    try:
-        config = _Config(**conn.recv())
-    except (EOFError, OSError):
-        os._exit(0)  # the parent went away before sending the configuration
-    try:
-        _serve(conn, config)
-    except BaseException:
-        traceback.print_exc()
-        code = 1
-    # Skip interpreter teardown (numpy, pydantic: ~0.1 s); every fd is closed already.
-    sys.stderr.flush()
-    os._exit(code)
-
-
-def _tighten_timer_slack() -> None:
-    """Linux: wake from timed sleeps within microseconds, not the default 50 us of slack (so the
-    spin before a reply is due can be short). Elsewhere, or where it fails, nothing changes."""
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, TIMER_SLACK_NS, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
-
-
-def _serve(conn, config: _Config) -> None:
-    """Make the pseudo-terminal, report its path, serve until told to stop (or the parent is gone)."""
-    master = slave = -1
-    try:
-        master, slave = os.openpty()
-        tty.setraw(slave)
-        os.set_blocking(master, False)
-        path = os.ttyname(slave)
-        bank = bank_from_models(config.models, config.positions_ticks, baud_bps=config.baud)
-        if config.motion is not None:
-            bank.motion = config.motion(bank)
-        protocol.warm_up()
-        # The imports left ~40k objects for the cyclic collector; a full pass over them stalls the
-        # loop ~10 ms (more on a busy machine). Freeze them: the loop's own garbage is acyclic.
-        gc.collect()
-        gc.freeze()
-    except Exception:
-        conn.send(("failed", traceback.format_exc()))
-        for fd in (master, slave):
-            if fd >= 0:
-                os.close(fd)
-        conn.close()
-        return
-    try:
-        conn.send(("ready", path))
-        _Server(conn, master, bank, config).run()
-    finally:
-        os.close(master)
-        os.close(slave)
-        conn.close()
-
-
-@dataclass(order=True)
-class _Pending:
-    due_s: float
-    seq: int
-    data: bytes = field(compare=False)
-
-
-class _Server:
-    """The emulator's loop: bytes from the host, replies at their due times, motion steps, control calls."""
-
-    def __init__(self, conn, master: int, bank: ServoBank, config: _Config):
-        self.conn, self.master, self.bank, self.config = conn, master, bank, config
-        self.pending: list[_Pending] = []
-        self.seq = 0
-        self.last_rx_s = 0.0
-        self.wire_free_s = 0.0  # wire timing: when the last packet on the wire ends
-        self.step_cost_s = 0.0  # a motion step's recent cost (the largest, decaying)
-        self.counters = {"bytes_in": 0, "bytes_out": 0, "replies": 0, "steps": 0, "dropped_bytes": 0,
-                         "max_step_gap_s": 0.0, "late_s_total": 0.0}
-
-    def run(self) -> None:
-        # select(2) sleeps to the microsecond; epoll and poll round their timeout up to a whole millisecond.
-        selector = selectors.SelectSelector()
-        selector.register(self.master, selectors.EVENT_READ, "bus")
-        selector.register(self.conn, selectors.EVENT_READ, "control")
-        step_s = self.config.step_s
-        last_step = time.monotonic()
-        next_step = last_step + step_s
-        try:
-            while True:
-                now = time.monotonic()
-                deadline = next_step
-                if self.pending:
-                    due = self.pending[0].due_s
-                    if due <= next_step or self._reply_due_soon(now, now - next_step):
-                        deadline = due  # the step waits for the reply
-                if self.bank.parser.pending:
-                    deadline = min(deadline, self.last_rx_s + INTER_BYTE_TIMEOUT_S + 1e-4)
-                timeout = deadline - now
-                if len(self.pending) > 1:
-                    # A train of replies (a Sync Read's, one per servo): sleep to each, a wake-up late at
-                    # most; the host reads on, and only the last, which it waits for, is polled for.
-                    timeout = min(timeout, self.pending[0].due_s - now)
-                elif self.pending and self.pending[0].due_s - now < SPIN_S:
-                    timeout = 0.0  # a reply is due: poll, so it goes out on time rather than a wake-up late
-                elif self.pending:
-                    timeout = min(timeout, self.pending[0].due_s - now - SPIN_S)
-                for key, _ in selector.select(max(timeout, 0.0)):
-                    if key.data == "bus":
-                        self._read_bus()
-                    elif not self._control():
-                        return
-                now = time.monotonic()
-                if self.bank.parser.pending and now - self.last_rx_s > INTER_BYTE_TIMEOUT_S:
-                    self._schedule(self.bank.poll(now), now, 0)
-                self._flush(now)
-                if now >= next_step and not self._reply_due_soon(now, now - next_step):
-                    gap = now - last_step
-                    self.counters["max_step_gap_s"] = max(self.counters["max_step_gap_s"], gap)
-                    self.bank.step(gap)
-                    self.counters["steps"] += 1
-                    cost = min(time.monotonic() - now, MAX_STEP_COST_S)  # a preemption is not the step's
-                    self.step_cost_s = max(cost, 0.9 * self.step_cost_s)
-                    last_step = now
-                    next_step = now + step_s
-        finally:
-            selector.close()
-
-    def _reply_due_soon(self, now: float, overdue_s: float) -> bool:
-        # Put the motion step off: a reply is due before the step would be done.
-        if not self.pending or overdue_s > MAX_STEP_DEFER_S:
-            return False
-        return self.pending[0].due_s - now < SPIN_S + STEP_GUARD_S + self.step_cost_s
-
-    # --- the wire ---------------------------------------------------------------------------------------
-    def _host_baud(self) -> int | None:
-        try:
-            return _SPEEDS.get(termios.tcgetattr(self.master)[5])
-        except termios.error:
-            return None
-
-    def _read_bus(self) -> None:
-        try:
-            data = os.read(self.master, 65536)
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError:  # EIO: no slave open (cannot happen while we hold one); do not spin
-            time.sleep(1e-3)
-            return
-        now = time.monotonic()
-        self.last_rx_s = now
-        self.counters["bytes_in"] += len(data)
-        baud = self._host_baud()
-        self._schedule(self.bank.receive(data, now, baud_bps=baud), now, len(data), baud)
-        self._flush(time.monotonic())
-
-    def _schedule(self, replies, now: float, instruction_bytes: int, baud: int | None = None) -> None:
-        config = self.config
-        byte_s = BITS_PER_BYTE / (baud or config.baud)
-        if config.wire_timing:
-            # The bytes just read were sent when we saw them, or queue behind what is on the wire.
-            cursor = max(now, self.wire_free_s) + instruction_bytes * byte_s
-            self.wire_free_s = cursor
-        if not replies:
-            return
-        held = 0.0  # delay faults so far: they hold replies back, not the wire for what comes next
-        for reply in replies:
-            if config.wire_timing:
-                start = cursor + reply.return_delay_s
-                held += reply.extra_delay_s
-                cursor = start + len(reply.data) * byte_s
-                self.wire_free_s = cursor
-                due = cursor + held + config.latency_s
-            else:
-                due = now + reply.extra_delay_s + config.latency_s
-            self.seq += 1
-            heapq.heappush(self.pending, _Pending(due, self.seq, reply.data))
-            self.counters["replies"] += 1
-
-    def _flush(self, now: float) -> None:
-        while self.pending and self.pending[0].due_s <= now:
-            item = self.pending[0]
-            self.counters["late_s_total"] += now - item.due_s
-            try:
-                n = os.write(self.master, item.data)
-            except BlockingIOError:
-                n = 0
-            except OSError:
-                n = len(item.data)  # the host side is gone; nothing to deliver to
-            self.counters["bytes_out"] += n
-            if n < len(item.data):
-                item.data = item.data[n:]
-                if sum(len(p.data) for p in self.pending) > _MAX_PENDING_BYTES:
-                    self.counters["dropped_bytes"] += len(heapq.heappop(self.pending).data)
-                return  # the host's input queue is full; retry on the next turn
-            heapq.heappop(self.pending)
-
-    # --- the control pipe -------------------------------------------------------------------------------
-    def _control(self) -> bool:
-        try:
-            message = self.conn.recv()
-        except (EOFError, OSError):
-            return False  # the parent is gone
-        if message[0] == "close":
-            self.conn.send(("closed", None))
-            return False
-        _, target, name, args, kwargs = message
-        try:
-            if target is None:
-                if name not in _BANK_CALLS:
-                    raise AttributeError(f"the virtual bus has no call {name!r}")
-                result = self.stats() if name == "stats" else getattr(self.bank, name)(*args, **kwargs)
-            else:
-                if name not in _SERVO_CALLS:
-                    raise AttributeError(f"a virtual servo has no call {name!r}")
-                servo = self.bank.servo(target)
-                result = _snapshot(servo) if name == "snapshot" else getattr(servo, name)(*args, **kwargs)
-            reply = ("ok", result)
-        except Exception as exc:  # the caller's mistake, reported back to it
-            reply = ("error", exc)
-        try:
-            self.conn.send(reply)
-        except Exception as exc:  # an unpicklable result or exception
-            self.conn.send(("error", VirtualBusError(f"{name}: {type(exc).__name__}: {exc}")))
-        return True
-
-    def stats(self) -> dict[str, Any]:
-        return {**self.counters, "packets": self.bank.packets, "rejected": self.bank.rejected,
-                "bytes_discarded": self.bank.parser.bytes_discarded}
-
-
-def _snapshot(servo) -> dict[str, Any]:
-    return {"id": servo.id, "model": servo.model_name, "connected": servo.connected,
-            "position_ticks": servo.position_ticks, "velocity_ticks_s": servo.velocity_ticks_s,
-            "torque_on": servo.torque_on, "hardware_error": servo.hardware_error,
-            "temperature_c": servo.temperature_c, "registered": servo.registered}
 
 
 # --- The parent's handle ------------------------------------------------------------------------------------
@@ -406,7 +85,7 @@ class ServoHandle:
         return self._call("read_bytes", address, length)
 
     def write_bytes(self, address: int, data: bytes) -> None:
-        """Write as a Write instruction would (raises sim.servo_emulator.Refused as the servo refuses)."""
+        """Write as a Write instruction would (raises sim.servo_table.Refused as the servo refuses)."""
         self._call("write_bytes", address, bytes(data))
 
     def reboot(self) -> None:
@@ -462,7 +141,7 @@ class VirtualBus:
             except Exception as exc:
                 raise ValueError(f"motion {motion!r} must be picklable to reach the emulator process "
                                  f"(a module-level function or class): {exc}") from None
-        self._config = _Config(dict(servos), dict(positions_ticks or {}), int(baud), bool(wire_timing),
+        self._config = EmulatorConfig(dict(servos), dict(positions_ticks or {}), int(baud), bool(wire_timing),
                                latency_ms / 1000.0, float(step_s), motion)
         self._start_timeout_s = start_timeout_s
         self._process = None
@@ -490,7 +169,7 @@ class VirtualBus:
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
         try:
             process = subprocess.Popen(
-                [sys.executable, "-c", f"import sim.virtual_bus as m; m._child_main({child_fd})"],
+                [sys.executable, "-c", f"import sim.emulator_process as m; m.child_main({child_fd})"],
                 pass_fds=(child_fd,), env=env, cwd=os.getcwd(), stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL)
         except BaseException:
@@ -501,8 +180,8 @@ class VirtualBus:
         self._process = process
         self._conn = conn = Connection(parent_sock.detach())
         try:
-            # A plain dict, not _Config: run as ``python -m sim.virtual_bus`` this module is __main__,
-            # and its classes would not unpickle in the child by that name.
+            # A plain dict, not EmulatorConfig: a class pickles by its module's name, which is __main__
+            # where that module runs as a script (``python -m``), and would not unpickle in the child.
             conn.send(vars(self._config).copy())
             if not conn.poll(self._start_timeout_s):
                 raise VirtualBusError(f"it did not report within {self._start_timeout_s:g} s")

@@ -33,7 +33,7 @@ def cmd_scan(args) -> int:
     from kinematics import ConfigError
 
     from controller.backend import BackendError
-    from controller.dynamixel.bus import scan
+    from controller.dynamixel.scan import scan
 
     bauds = args.baud or list(SCAN_ORDER)
     bad = [b for b in bauds if b not in BAUD_RATE_BY_CODE.values()]
@@ -62,7 +62,7 @@ def cmd_reboot(args) -> int:
     from kinematics import ConfigError, load_rig
 
     from controller.backend import BackendError
-    from controller.dynamixel.bus import reboot
+    from controller.dynamixel.scan import reboot
 
     rig = load_rig(args.rig)
     if args.joint not in rig.joint_names:

@@ -1,5 +1,8 @@
 """Dynamixel X-series servos on a Protocol 2.0 bus.
 
-`tables` (control tables, data only) and `protocol` (a pure Protocol 2.0 codec) import
-nothing heavy; only the bus module imports ``dynamixel_sdk``.
+`tables` (control tables, data only), `protocol` (a pure Protocol 2.0 codec), `servo_map` and
+`errors` (the kinds of bus failure) import nothing heavy. ``dynamixel_sdk`` is imported only by the
+modules that talk to a port: `port` (the SDK's port and packet handler, tamed), `group_io` (the tick's
+Sync Write and (Fast) Sync Read), `bus` (the ``dynamixel`` backend: open, tick, close) and `scan`
+(scan and reboot, without a rig).
 """

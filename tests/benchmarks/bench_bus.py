@@ -22,7 +22,8 @@ import numpy as np
 from controller.dynamixel import protocol
 from controller.dynamixel.bus import SLOW_ITEMS, DynamixelBackend
 from kinematics import rig_from_dict
-from sim.virtual_bus import BITS_PER_BYTE, VirtualBus
+from sim.emulator_process import BITS_PER_BYTE
+from sim.virtual_bus import VirtualBus
 
 RUN_S = 2.0
 REPEATS = 3

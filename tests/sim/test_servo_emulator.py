@@ -27,12 +27,9 @@ from controller.dynamixel.tables import (
     OperatingMode,
 )
 from kinematics.servos import SERVO_MODELS
-from sim.servo_emulator import (
-    EmulatedServo,
-    ServoBank,
-    bank_from_models,
-    trapezoid_step,
-)
+from sim.emulated_servo import EmulatedServo
+from sim.servo_emulator import ServoBank, bank_from_models
+from sim.servo_profile import trapezoid_step
 
 PROPERTY = settings(max_examples=60, derandomize=True, deadline=None)
 XM = "XM430-W350"

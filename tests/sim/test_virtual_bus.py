@@ -351,7 +351,7 @@ def test_wire_timing_answers_as_slowly_as_a_real_bus(bus):
 def _wire_model(servos: dict[int, str], baud: int, latency_ms: float):
     """The emulator loop's scheduler and a bank, in this process: the wire model without a pty or a clock."""
     from sim.servo_emulator import bank_from_models
-    from sim.virtual_bus import _Config, _Server
+    from sim.emulator_process import EmulatorConfig as _Config, EmulatorServer as _Server
 
     config = _Config(dict(servos), {}, baud, True, latency_ms / 1000.0, 1e-3, None)
     bank = bank_from_models(servos, baud_bps=baud)
@@ -502,7 +502,7 @@ def test_cli_prints_a_bad_rig_in_one_line(tmp_path, capsys):
 
 def test_refusals_and_state_cross_the_control_pipe(bus):
     from controller.dynamixel.protocol import StatusError
-    from sim.servo_emulator import Refused
+    from sim.servo_table import Refused
 
     with pytest.raises(Refused) as err:
         bus.servo(1).write_bytes(addr(Item.PRESENT_POSITION), b"\x00\x00\x00\x00")
