@@ -12,13 +12,14 @@ Why the dry run comes before the write: it is the check that the numbers are rig
 sees the joint go to rest and to both ends of its new range, in the right direction, before the rig file
 trusts them; a calibration that lands wrong (a joint that misses a pose or meets a hard stop) is not
 written by --yes, and on "n" the file is left as it was. The dry run uses the proposed values exactly as
-they will be written: the rig it runs is built from the new text (`controller.calibration.calibrate.rig_from_text`).
+they will be written: the rig it runs is built from the new text (`controller.calibration.rig_text.rig_from_text`).
 
 Ctrl-C (or SIGTERM) during the dry run brakes every joint to rest inside its acceleration limit and leaves
 the servos in the rig's on_stop state (hold: torque on where they stopped; relax: torque off); the rig
 file is unchanged and the exit status is 130 (143). After a dry run that ran to the end the servos are
-left in on_stop too, as after `puppetrig play`. The math, the YAML edit and the dry run's motion are in
-`controller.calibration.calibrate`; this module only prompts and samples.
+left in on_stop too, as after `puppetrig play`. The steps' order, the math, the YAML edit and the dry run's
+motion are in `controller.calibration` (its `wizard.CalibrationWizard`, which the desk's calibrate panel drives
+too); this module only prompts and samples.
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def add_calibrate_parser(sub) -> None:
 
 def _sample_until_enter(backend, j: int, prompt: str, ask=input) -> list[float]:
     """Raw ticks of joint `j` at ~SAMPLE_HZ in a thread until the puppeteer presses Enter."""
-    from controller.calibration.calibrate import read_raw_ticks
+    from controller.calibration.joint import read_raw_ticks
 
     samples: list[float] = []
     stop = threading.Event()
@@ -92,28 +93,32 @@ def _sample_until_enter(backend, j: int, prompt: str, ask=input) -> list[float]:
     return samples
 
 
-def calibrate_interactive(rig, backend, joint_names, ask=input, say=print) -> dict:
-    """Prompt through each named joint on an open backend; {joint name: JointCalibration}."""
-    from controller.calibration.calibrate import calibrate_joint, read_raw_ticks
+def calibrate_interactive(rig, backend, joint_names, ask=input, say=print, wizard=None) -> dict:
+    """Prompt through each named joint on an open backend; {joint name: JointCalibration}.
 
+    wizard : the `CalibrationWizard` the hand steps go into (default: a new one on `rig`).
+    """
+    from controller.calibration.joint import read_raw_ticks
+    from controller.calibration.wizard import CalibrationWizard
+
+    wizard = wizard if wizard is not None else CalibrationWizard(rig)
     backend.relax()
-    found = {}
     for name in joint_names:
-        j = [x.name for x in rig.joints].index(name)
-        servo = rig.joints[j].servo
+        steps = wizard.begin(name)  # its torque is off: every servo was relaxed above
+        j, servo = steps.index, steps.joint.servo
         say(f"\n== {name} (servo {servo.id}, torque off)")
         ask(f"Put {name} at its rest pose (joint angle 0) and press Enter ")
-        rest = float(read_raw_ticks(backend)[j])
+        steps.rest(read_raw_ticks(backend)[j])
         ask(f"Move {name} the positive way (as the rig's axis defines) a good 20 deg or more and press Enter ")
-        positive = float(read_raw_ticks(backend)[j])
+        positive = steps.positive(read_raw_ticks(backend)[j])
         sweep = _sample_until_enter(backend, j, f"Sweep {name} slowly from one end to the other; Enter when done ",
                                     ask)
-        cal = calibrate_joint(rest, positive, sweep or [positive], servo.model, servo.gear_ratio, joint_name=name)
+        steps.sweep(sweep or [positive])
+        cal = steps.propose()
         say(f"{name}: zero_ticks {cal.zero_ticks} (was {servo.zero_ticks}), direction {cal.direction:+d} "
             f"(was {servo.direction:+d}), reached {cal.reached_deg[0]:.1f}..{cal.reached_deg[1]:.1f} deg, "
             f"range_deg [{cal.range_deg[0]}, {cal.range_deg[1]}]")
-        found[name] = cal
-    return found
+    return {name: steps.calibration for name, steps in wizard.joints.items()}
 
 
 @dataclass
@@ -149,18 +154,20 @@ def _ask_dry_run(name: str, rig, ask) -> str:
         prompt = f"Dry run {name}: Enter = run, s = skip, q = stop "
 
 
-def dry_run_interactive(rig, backend, joint_names, ask=input, say=print, clock=None, confirm: bool = True,
+def dry_run_interactive(wizard, backend, joint_names, ask=input, say=print, clock=None, confirm: bool = True,
                         speed_fraction: float | None = None) -> DryRunOutcome:
-    """The slow dry run of each named joint on `backend` (built on `rig`, the new calibration, not open yet).
+    """The slow dry run of each named joint: `wizard`'s dry_run step on `backend` (built on its `checked_rig`,
+    the new calibration, not open yet).
 
     Opens it (torque on, every servo holding where it is), asks before each joint when `confirm`, runs
-    `controller.calibration.calibrate.dry_run` under `StopSignals` (Ctrl-C brakes and stops), and on every way out
+    `CalibrationWizard.dry_run` under `StopSignals` (Ctrl-C brakes and stops), and on every way out
     (done, "q", a stop request, Ctrl-C at a prompt, an error) applies the rig's on_stop and closes it.
     """
     from controller.backend import BackendError
-    from controller.calibration.calibrate import DRY_RUN_SPEED_FRACTION, REACH_TOLERANCE_DEG, DryRunRefused, dry_run
+    from controller.calibration.dry_run import DRY_RUN_SPEED_FRACTION, REACH_TOLERANCE_DEG, DryRunRefused
     from controller.player import StopSignals
 
+    rig = wizard.checked_rig
     fraction = DRY_RUN_SPEED_FRACTION if speed_fraction is None else speed_fraction
     outcome = DryRunOutcome()
     say(f"\n== slow dry run, torque on, the new calibration, {fraction:.0%} of each joint's speed limits "
@@ -181,7 +188,7 @@ def dry_run_interactive(rig, backend, joint_names, ask=input, say=print, clock=N
                 continue
             try:
                 with StopSignals() as signals:
-                    report = dry_run(rig, backend, name, speed_fraction=fraction, clock=clock, stop=signals)
+                    report = wizard.dry_run(backend, name, speed_fraction=fraction, clock=clock, stop=signals)
             except DryRunRefused as exc:
                 outcome.problems.append(f"{name}: {exc}")
                 say(f"{name}: {exc}", file=sys.stderr)
@@ -247,7 +254,7 @@ def run_calibrate(args, make_backend=None, ask=input, say=print, clock=None) -> 
     from kinematics import ConfigError, load_rig
 
     from controller.backend import BackendError
-    from controller.calibration.calibrate import rig_diff, rig_from_text, update_rig_text, write_rig
+    from controller.calibration.wizard import CalibrationWizard
     from controller.player import EXIT_FAULT
 
     rig = load_rig(args.rig)
@@ -259,6 +266,7 @@ def run_calibrate(args, make_backend=None, ask=input, say=print, clock=None) -> 
         if name not in names:
             raise ConfigError([f"--joint: no joint named {name!r} in {rig.path.name} (joints: {', '.join(names)})"])
     path = Path(args.rig)
+    wizard = CalibrationWizard(rig)  # the terminal's order: dry run the proposal, then write it
     left = "torque off"  # the servos' state if Ctrl-C comes now
     with contextlib.ExitStack() as stack:
         if make_backend is None:
@@ -267,23 +275,20 @@ def run_calibrate(args, make_backend=None, ask=input, say=print, clock=None) -> 
             backend = make_backend(rig)
             try:
                 backend.open()  # configures the servos; torque comes on holding where they are
-                found = calibrate_interactive(rig, backend, chosen, ask=ask, say=say)
+                calibrate_interactive(rig, backend, chosen, ask=ask, say=say, wizard=wizard)
             finally:
                 try:
                     backend.relax()
                 finally:
                     backend.close()
-            old = path.read_text(encoding="utf-8")
-            new = old
-            for name, cal in found.items():
-                new = update_rig_text(new, name, cal, name=path.name)
-            diff = rig_diff(old, new, path)
+            found = wizard.propose()
+            diff = wizard.diff
             say(diff if diff else "calibrate: the rig file already has these values", end="" if diff else "\n")
             outcome = None
             if not args.no_dry_run:
-                new_rig = rig_from_text(new, path)
+                new_rig = wizard.checked_rig
                 left = f"in on_stop ({new_rig.on_stop})"
-                outcome = dry_run_interactive(new_rig, make_backend(new_rig), list(found), ask=ask, say=say,
+                outcome = dry_run_interactive(wizard, make_backend(new_rig), list(found), ask=ask, say=say,
                                               clock=clock, confirm=not args.yes)
         except KeyboardInterrupt:
             say(f"\ncalibrate: stopped; servos left {left}; the rig file is unchanged", file=sys.stderr)
@@ -315,7 +320,7 @@ def run_calibrate(args, make_backend=None, ask=input, say=print, clock=None) -> 
         if answer.strip().lower() != "y":
             say("calibrate: not written")
             return EXIT_NOT_WRITTEN
-    write_rig(path, new)
+    wizard.write()
     check = "play a slow show (`puppetrig play --speed 0.2`) to check"
     if outcome is None:
         done = f"no dry run (--no-dry-run): {check}"

@@ -40,10 +40,14 @@ class ServoMap:
             max_ticks=readonly([s.model.position_max_ticks for s in servos], int),
             resolution=readonly([s.model.resolution_ticks for s in servos]))
 
+    def raw_ticks(self, angles) -> np.ndarray:
+        """Ticks (..., J) float for joint angles (..., J) radians, unrounded and unclipped: the exact inverse
+        of `to_angles` (a Present Position read back through the map, for calibration)."""
+        return self.zero_ticks + np.asarray(angles, dtype=float) * self.ticks_per_rad
+
     def to_ticks(self, angles) -> np.ndarray:
         """Goal ticks (..., J) int64 for joint angles (..., J) radians, rounded to the nearest tick."""
-        ticks = np.rint(self.zero_ticks + np.asarray(angles, dtype=float) * self.ticks_per_rad)
-        return np.clip(ticks, self.min_ticks, self.max_ticks).astype(np.int64)
+        return np.clip(np.rint(self.raw_ticks(angles)), self.min_ticks, self.max_ticks).astype(np.int64)
 
     def to_angles(self, ticks) -> np.ndarray:
         """Joint angles (..., J) radians for present ticks (..., J)."""
@@ -61,8 +65,7 @@ class ServoMap:
 
     def position_limits(self, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
         """Min and Max Position Limit ticks (J,) for the joint ranges, rounded inward."""
-        a = self.zero_ticks + rig.lower * self.ticks_per_rad
-        b = self.zero_ticks + rig.upper * self.ticks_per_rad
+        a, b = self.raw_ticks(rig.lower), self.raw_ticks(rig.upper)
         lo, hi = np.minimum(a, b), np.maximum(a, b)
         # Inward: a limit never lets the servo turn past the range by a fraction of a tick.
         return (np.clip(np.ceil(lo - 1e-9), self.min_ticks, self.max_ticks).astype(np.int64),

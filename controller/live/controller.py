@@ -33,7 +33,9 @@ one place:
 
 Threads: input methods may be called from any thread (the OSC server, a MIDI callback); they take
 a lock for the target state only. Backend calls happen on the tick thread and in `stop` /
-`resume` / `torque`, under a second lock, so a goal is never written after a stop has been applied.
+`resume` / `torque`, under a second lock, so a goal is never written after a stop has been applied;
+`run_paused` lends the backend to a job that drives the servos itself (the desk's calibration dry run)
+with the loop paused, and adopts the new rig it leaves the backend speaking.
 Drive it with `tick()` (one tick, now), `run()` (absolute deadlines, as the player) or `start()`
 (`run` in a thread, ended by `shutdown`). Tests use a `SimulatedClock` and `run(max_ticks=N)`.
 """
@@ -44,12 +46,12 @@ import logging
 import math
 import threading
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from controller.backend import Backend, BackendError
 from controller.clock import Clock, MonotonicClock
+from controller.live.state import LiveState
 from controller.safety import limits_of
 from controller.stream import CommandStream
 
@@ -57,46 +59,6 @@ log = logging.getLogger(__name__)
 
 LIVE, STOPPED, LIMP = "live", "stopped", "limp"  # modes: taking inputs / after stop() / torque off
 DEFAULT_INPUT_TIMEOUT_S = 0.5
-
-
-@dataclass
-class LiveState:
-    """A snapshot for a status line or a desk. Angles (J,) rad in rig joint order.
-
-    present : read from the backend last tick. command : the last goal sent (the Limiter's output).
-    target : what the inputs ask for (clamped into range). alarms : joint name -> latched error.
-    """
-
-    t_s: float
-    mode: str
-    present: np.ndarray
-    command: np.ndarray
-    target: np.ndarray
-    alarms: dict[str, str] = field(default_factory=dict)
-    watchdog: bool = False
-    pose_moving: bool = False
-    limp: np.ndarray | None = None  # (J,) bool, torque off
-    temperature_c: np.ndarray | None = None  # (J,) the servos' last reported temperatures, where read
-    playing: str = ""  # "pose" / a show's name, while one moves the puppet
-    recording: bool = False
-    ticks: int = 0
-    late_ticks: int = 0
-    skipped_ticks: int = 0
-    inputs: int = 0
-    ignored: int = 0
-    rejected: int = 0
-    fault: str | None = None
-
-    def as_degrees(self, joint_names) -> dict:
-        """JSON-friendly form: {"joints": {name: {"present", "command", "target"} in degrees}, ...}."""
-        joints = {name: {"present": float(np.degrees(self.present[j])),
-                         "command": float(np.degrees(self.command[j])),
-                         "target": float(np.degrees(self.target[j]))}
-                  for j, name in enumerate(joint_names)}
-        return {"t_s": self.t_s, "mode": self.mode, "joints": joints, "alarms": dict(self.alarms),
-                "watchdog": self.watchdog, "pose_moving": self.pose_moving, "ticks": self.ticks,
-                "late_ticks": self.late_ticks, "inputs": self.inputs, "ignored": self.ignored,
-                "rejected": self.rejected, "fault": self.fault}
 
 
 class LiveController:
@@ -275,14 +237,37 @@ class LiveController:
             raise ValueError(f"a pose of angles must have shape ({n},) radians, got {goal.shape}")
         return goal
 
-    def adopt_rig(self, rig) -> None:
-        """Drive `rig` from now on (a new calibration of the same joints), from the present pose.
+    def run_paused(self, action, adopt=None, stop_if=None):
+        """Pause the loop, run ``action(backend)`` with the backend to itself, restart the loop; its result.
 
-        Call with the loop stopped (`shutdown`) and the backend already speaking `rig` (see
-        `controller.calibration.calibrate.reopen_with`); the limits, limiter and targets restart from the present.
+        For a job that drives the servos itself (a calibration's dry run). Nothing else reaches the backend
+        meanwhile: the loop thread ends first (`shutdown`) and the backend lock is held throughout, so a
+        torque switch or a stop from another thread waits for it. When the action returns: `adopt`, a rig
+        the action switched the backend to (a new calibration of the same joints, as
+        `controller.calibration.dry_run.reopen_with` does), is driven from the present pose on (limits,
+        limiter and targets restart there) once the backend speaks it, even when the action then raised:
+        the controller's limits must be those of the servo map the backend has. Then, when
+        ``stop_if(result)`` is true (the action left the servos in on_stop), the controller stops as
+        `stop()` does. The loop is (re)started either way.
         """
-        if tuple(rig.joint_names) != tuple(self.rig.joint_names):
-            raise ValueError(f"rig {rig.name!r} has other joints than {self.rig.name!r}; restart live with it")
+        if adopt is not None and tuple(adopt.joint_names) != tuple(self.rig.joint_names):
+            raise ValueError(f"rig {adopt.name!r} has other joints than {self.rig.name!r}; restart live with it")
+        self.shutdown()
+        try:
+            with self._io_lock:
+                try:
+                    result = action(self.backend)
+                finally:
+                    if adopt is not None and self.backend.rig is adopt:
+                        self._adopt_rig(adopt)
+                if stop_if is not None and stop_if(result):
+                    self.stop()
+            return result
+        finally:
+            self.start()
+
+    def _adopt_rig(self, rig) -> None:
+        """Drive `rig` from now on, from the present pose: the loop paused, the backend speaking `rig`."""
         with self._io_lock:
             self.rig, self.limits, self.dt = rig, limits_of(rig), rig.dt
             t0 = self._stream.t0

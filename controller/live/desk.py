@@ -12,7 +12,8 @@ acceleration limits, the soft start, the watchdog; see `controller.live.controll
 - the show's poses (click: go there through the soft start) and the show itself (play);
 - teach: capture the measured pose as a named pose or as keys at a time, record a take at the
   control rate (thinned to keys within a tolerance in degrees), save to the show file (atomically,
-  the previous file kept as a backup).
+  the previous file kept as a backup);
+- calibrate: one joint by hand, then its slow dry run (`controller.live.desk_calibrate`).
 
 Threads: viser calls the callbacks on its own threads; `_refresh` runs in a thread of its own at
 `REFRESH_HZ`, reading `controller.state()` and pushing what changed. A slider value set by the desk
@@ -31,10 +32,11 @@ import logging
 import math
 import threading
 import time
-import types
 from pathlib import Path
 
 import numpy as np
+
+from controller.live.desk_calibrate import CalibratePanel
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +78,7 @@ def joint_branches(rig) -> dict[str, list[int]]:
     return groups
 
 
-class Desk:
+class Desk(CalibratePanel):
     """The desk page of one live controller, served on host:port (0: any free port).
 
     controller : an opened `LiveController`.
@@ -104,8 +106,7 @@ class Desk:
         self._message = ""
         self.book = None
         self.counts = {"slider_moves": 0, "refreshes": 0}
-        self._dry_thread: threading.Thread | None = None
-        self._dry_stop = types.SimpleNamespace(signum=None)
+        self._init_calibrate()
 
     # --- life cycle ------------------------------------------------------------------
     def start(self) -> Desk:
@@ -346,128 +347,6 @@ class Desk:
             self._message = f"**not done:** {exc}"
         if self.book is not None and getattr(self, "_book_md", None) is not None:
             self._book_md.content = self._book_summary()
-
-    # --- calibrate one joint, as `puppetrig calibrate` does -------------------------------------
-    def _build_calibrate(self, gui) -> None:
-        gui.add_markdown("One joint, torque off: 1 put it at rest, 2 move it the positive way, "
-                         "3 sweep it end to end, 4 write the rig (a .bak is kept), 5 watch it go slowly to "
-                         "rest, min, max and rest with the new numbers (the desk then drives with them).")
-        self._cal_joint = gui.add_dropdown("joint", options=list(self.rig.joint_names))
-        self._cal = {}
-        gui.add_button("0 · torque off").on_click(lambda _: self._do(self._cal_begin, None))
-        gui.add_button("1 · it is at rest").on_click(lambda _: self._do(lambda: self._cal_mark("rest"), None))
-        gui.add_button("2 · moved positive").on_click(lambda _: self._do(lambda: self._cal_mark("positive"), None))
-        self._cal_sweep = gui.add_button("3 · start sweep")
-        self._cal_sweep.on_click(lambda _: self._do(self._cal_toggle_sweep, None))
-        gui.add_button("4 · write rig", color="blue").on_click(lambda _: self._do(self._cal_write, None))
-        gui.add_button("5 · slow dry run").on_click(lambda _: self._do(self._cal_dry_run, None))
-        self._cal_md = gui.add_markdown("")
-
-    def _raw_ticks(self, angles) -> np.ndarray:
-        """Raw Present Position ticks from joint angles under the rig's present calibration (affine, exact)."""
-        from controller.dynamixel.servo_map import ServoMap
-
-        m = ServoMap.from_rig(self.rig)
-        return m.zero_ticks + np.asarray(angles, dtype=float) * m.ticks_per_rad
-
-    def _cal_begin(self) -> str:
-        name = self._cal_joint.value
-        self._cal = {"joint": name}
-        self.controller.torque(name, False)
-        return f"calibrating {name}: torque off; put it at its rest pose, then press 1"
-
-    def _cal_j(self) -> int:
-        if self._cal.get("joint") != self._cal_joint.value:
-            raise ValueError("press 0 first for this joint")
-        return self.rig.joint_index(self._cal["joint"])
-
-    def _cal_mark(self, what: str) -> str:
-        j = self._cal_j()
-        self._cal[what] = float(self._raw_ticks(self.controller.state().present)[j])
-        return f"{self._cal['joint']}: {what} at tick {self._cal[what]:.0f}"
-
-    def _cal_toggle_sweep(self) -> str:
-        j = self._cal_j()
-        if not self.controller.recording:
-            self.controller.start_take()
-            self._cal_sweep.label = "3 · end sweep"
-            return "sweeping: move it from one end of its travel to the other, then press 3 again"
-        _, angles = self.controller.end_take()
-        self._cal_sweep.label = "3 · start sweep"
-        self._cal["sweep"] = self._raw_ticks(angles)[:, j] if len(angles) else np.zeros(0)
-        return self._cal_propose()
-
-    def _cal_propose(self) -> str:
-        from controller.calibration.calibrate import calibrate_joint, rig_diff, update_rig_text
-
-        j = self._cal_j()
-        missing = [k for k in ("rest", "positive", "sweep") if k not in self._cal or not np.size(self._cal[k])]
-        if missing:
-            raise ValueError(f"calibration of {self._cal['joint']} needs step(s) {', '.join(missing)} first")
-        joint = self.rig.joints[j]
-        cal = calibrate_joint(self._cal["rest"], self._cal["positive"], self._cal["sweep"], joint.servo.model,
-                              gear_ratio=joint.servo.gear_ratio, joint_name=joint.name)
-        old = Path(self.rig.path).read_text(encoding="utf-8")
-        self._cal["text"] = update_rig_text(old, joint.name, cal, name=Path(self.rig.path).name)
-        self._cal_md.content = "```diff\n" + (rig_diff(old, self._cal["text"], self.rig.path) or "no change") + "\n```"
-        return (f"{joint.name}: zero_ticks {cal.zero_ticks}, direction {cal.direction:+d}, range_deg "
-                f"{list(cal.range_deg)} (reached {cal.reached_deg[0]:.1f}..{cal.reached_deg[1]:.1f}); press 4 to write")
-
-    def _cal_write(self) -> str:
-        from controller.calibration.calibrate import write_rig
-
-        if "text" not in self._cal:
-            raise ValueError("no calibration proposed yet: steps 0 to 3 first")
-        write_rig(self.rig.path, self._cal.pop("text"))
-        self._cal["written"] = True
-        return f"wrote {self.rig.path} (previous kept as .bak); press 5 for the slow dry run"
-
-    def _cal_dry_run(self) -> str:
-        """The new calibration, driven: the servos re-opened with it, then `calibrate.dry_run` on the joint."""
-        from kinematics import load_rig
-
-        from controller.calibration.calibrate import dry_run, reopen_with
-
-        if not self._cal.get("written"):
-            raise ValueError("write the calibration first (step 4)")
-        if self._dry_thread is not None and self._dry_thread.is_alive():
-            raise ValueError("a dry run is running; STOP ends it")
-        name, new_rig = self._cal["joint"], load_rig(self.rig.path)
-        self._dry_stop.signum = None
-        # Its own thread: page callbacks (STOP above all) must still run while the joint moves.
-        self._dry_thread = threading.Thread(target=self._run_dry, args=(name, new_rig, dry_run, reopen_with),
-                                            name="puppetrig-dry-run", daemon=True)
-        self._dry_thread.start()
-        return f"{name}: slow dry run with the new calibration… (STOP brakes it and applies on_stop)"
-
-    def _run_dry(self, name, new_rig, dry_run, reopen_with) -> None:
-        ctl = self.controller
-        ctl.shutdown()  # the dry run has the bus to itself, then the loop goes on with the new rig
-        try:
-            with ctl._io_lock:
-                reopen_with(ctl.backend, new_rig)
-                report = dry_run(new_rig, ctl.backend, name, stop=self._dry_stop)
-            ctl.adopt_rig(new_rig)
-            self.rig = new_rig
-            self._rerange_sliders()
-            self._cal = {}
-            if report.ok:
-                legs = ", ".join(f"{leg.pose} {leg.reached_deg:.1f}°" for leg in report.legs)
-                self._message = f"{name}: dry run reached {legs}; the desk drives with the new calibration"
-            else:
-                self._message = f"**{name}: dry run problems:** " + "; ".join(report.problems())
-            if report.on_stop is not None:  # it stopped early and left the servos in on_stop
-                ctl.stop()
-        except Exception as exc:  # the page shows why; the servos are in on_stop (dry_run saw to it)
-            log.warning("desk: dry run: %s", exc)
-            self._message = f"**dry run not done:** {exc}"
-        finally:
-            ctl.start()
-
-    def _rerange_sliders(self) -> None:
-        for j, slider in self._sliders.items():
-            joint = self.rig.joints[j]
-            slider.min, slider.max = round(math.degrees(joint.lower), 2), round(math.degrees(joint.upper), 2)
 
     # --- 3-D scene -----------------------------------------------------------------------
     def _build_scene(self) -> None:

@@ -39,7 +39,7 @@ from kinematics import ConfigError, Rig
 from kinematics.config import load_yaml
 from kinematics.files import write_atomic
 
-from controller.calibration.calibrate import backup_path
+from controller.calibration.rig_text import backup_path
 from controller.show import Show, ShowSpec, load_show
 from controller.thinning import BALANCE_MIN_SAMPLES, thin
 

@@ -7,16 +7,20 @@ import math
 import os
 import shutil
 import signal
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controller.backend import DryBackend
-from controller.calibration.calibrate import (DRY_RUN_SPEED_FRACTION, REACH_TOLERANCE_DEG, DryRunRefused, JointCalibration,
-                                  backup_path, calibrate_joint, dry_run, read_raw_ticks, rig_from_text,
-                                  update_rig_text, write_rig)
+from controller.calibration.dry_run import DRY_RUN_SPEED_FRACTION, REACH_TOLERANCE_DEG, DryRunRefused, dry_run
+from controller.calibration.joint import JointCalibration, calibrate_joint, read_raw_ticks
+from controller.calibration.rig_text import backup_path, rig_from_text, update_rig_text, write_rig
+from controller.calibration.wizard import READINGS, CalibrationWizard, StepOrderError
 from controller.cli.calibrate import calibrate_interactive, run_calibrate
 from controller.dynamixel import protocol
 from controller.dynamixel.bus import DynamixelBackend
@@ -529,3 +533,89 @@ def test_cli_ctrl_c_during_the_dry_run_leaves_on_stop_and_the_rig_unchanged(rig_
     shoulder = goal_packets(made[1].wire)[1]
     assert_slow(shoulder, DRY_RUN_SPEED_FRACTION, SHOULDER_MAX_DPS, made[1].rig.dt)
     assert abs(true_deg(shoulder[-1]) - LEFT_AT_DEG) > 5  # it was on its way when Ctrl-C came
+
+
+# --- the state machine (issue 12): one order of steps, driven by the terminal wizard and the desk ----------
+
+@settings(max_examples=40, deadline=None)
+@given(zero=st.integers(1500, 2600), direction=st.sampled_from([-1, 1]), order=st.permutations(READINGS))
+def test_wizard_takes_the_readings_in_any_order_and_proposes_the_hand_worked_calibration(zero, direction, order):
+    steps = CalibrationWizard(load_rig(RIGS / "arm3.yaml")).begin("shoulder")
+    ticks = lambda deg: zero + direction * deg * TICKS_PER_DEG  # how the horn is mounted
+    values = {"rest": ticks(0), "positive": ticks(30), "sweep": [ticks(d) for d in np.linspace(-60, 80, 8)]}
+    for k, step in enumerate(order):
+        with pytest.raises(StepOrderError) as exc:
+            steps.propose()
+        assert exc.value.missing == tuple(r for r in READINGS if r not in order[:k])  # in step order
+        assert str(exc.value) == f"calibration of shoulder needs step(s) {', '.join(exc.value.missing)} first"
+        steps.mark(step, values[step])
+    cal = steps.propose()
+    # Reached -60..80 deg (the sweep's ends); the range whole degrees 3 inside: -57..77.
+    assert (cal.zero_ticks, cal.direction, cal.range_deg) == (zero, direction, (-57, 77))
+    assert cal.reached_deg == pytest.approx((-60, 80), abs=1e-9)
+    steps.sweep([])  # an empty sweep (Enter pressed at once) is a sweep not taken
+    with pytest.raises(StepOrderError, match=r"needs step\(s\) sweep first"):
+        steps.propose()
+
+
+ACTIONS = (*READINGS, "propose", "write", "dry_run")
+
+
+@settings(max_examples=40, deadline=None)
+@given(write_first=st.booleans(), actions=st.lists(st.sampled_from(ACTIONS), max_size=12))
+def test_wizard_allows_a_step_exactly_when_the_steps_it_needs_are_done(write_first, actions):
+    """Against a model of the diagram: propose after every reading, write once per proposal, the dry run after
+    a proposal (the terminal) or after a write (the desk, write_first)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "arm3.yaml"
+        shutil.copy(RIGS / "arm3.yaml", path)
+        wizard = CalibrationWizard(load_rig(path), write_first=write_first, hints={"write": "press 4 later"})
+        assert wizard.missing("propose") == ["torque_off"]
+        steps = wizard.begin("shoulder")
+        values = {"rest": true_ticks(0), "positive": true_ticks(30), "sweep": [true_ticks(-60), true_ticks(80)]}
+        taken, proposed, unwritten, written = set(), False, False, False
+        for action in actions:
+            if action in READINGS:
+                steps.mark(action, values[action])
+                taken.add(action)
+                continue
+            allowed = {"propose": taken == set(READINGS), "write": unwritten,
+                       "dry_run": written if write_first else proposed}[action]
+            assert (wizard.missing(action) == []) == allowed, action
+            run = {"propose": wizard.propose, "write": wizard.write,
+                   "dry_run": lambda: wizard.dry_run(None, "shoulder")}[action]
+            if not allowed:
+                with pytest.raises(StepOrderError) as exc:
+                    run()  # nothing touched: the dry run raises before it looks at the backend
+                assert exc.value.step == action and exc.value.missing
+                assert action != "write" or str(exc.value) == "press 4 later"  # the front end's own words
+            elif action == "dry_run":
+                new_rig = wizard.checked_rig  # the rig the dry run would drive, built once
+                assert new_rig is wizard.checked_rig
+                assert (new_rig.joints[0].servo.zero_ticks, new_rig.joints[0].servo.direction) == (TRUE_ZERO, -1)
+            else:
+                run()
+                proposed = proposed or action == "propose"
+                unwritten, written = action == "propose", written or action == "write"
+        assert (path.read_text() != (RIGS / "arm3.yaml").read_text()) == written
+        assert backup_path(path).exists() == written
+
+
+def test_wizard_terminal_order_dry_runs_the_proposal_before_writing_it(rig_path):
+    old = rig_path.read_text()
+    wizard = CalibrationWizard(load_rig(rig_path))
+    steps = wizard.begin("elbow")
+    for step, deg in (("rest", 0), ("positive", 25), ("sweep", [-8, 40])):
+        ticks = 2048 + np.asarray(deg, dtype=float) * TICKS_PER_DEG  # the elbow is mounted as the rig says
+        steps.mark(step, ticks)
+    assert wizard.propose()["elbow"].range_deg == (-5, 37)  # -8..40 reached, 3 deg inside
+    assert "range_deg: [-5, 37]" in wizard.diff and rig_path.read_text() == old
+    new_rig = wizard.checked_rig
+    backend = DryBackend(new_rig)
+    backend.open()
+    report = wizard.dry_run(backend, "elbow", clock=SimulatedClock())
+    assert report.ok and wizard.reports == {"elbow": report} and rig_path.read_text() == old
+    assert [leg.pose for leg in report.legs] == ["rest", "min", "max", "rest"]
+    wizard.write()
+    assert load_rig(rig_path).joints[1].lower == pytest.approx(math.radians(-5))
+    assert backup_path(rig_path).read_text() == old

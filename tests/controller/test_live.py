@@ -341,3 +341,53 @@ def test_an_attached_input_lets_a_slow_move_finish_and_its_going_holds(rig):
     s = ctl.state()
     assert s.watchdog and -150.0 + 1.0 < math.degrees(s.command[2]) < 150.0
     assert within_limits(rig, backend) == []
+
+
+def test_run_paused_lends_the_backend_with_the_loop_paused_then_adopts_the_new_rig(rig):
+    """Issue 12: the desk's dry run gets the backend through a public method, not the controller's lock."""
+    import yaml
+
+    from kinematics import rig_from_dict
+
+    data = yaml.safe_load(RIG.read_text())
+    data["bones"][2]["joint"]["range_deg"] = [-20, 100]  # the elbow calibrated anew
+    new_rig = rig_from_dict(data, RIG)
+    backend = RecordingBackend(rig)
+    with LiveController(rig, backend, input_timeout_s=5.0) as ctl:
+        ctl.start()
+        seen = {}
+
+        def job(b):
+            seen["running"], seen["backend"], seen["goals"] = ctl.running, b, len(backend.goals)
+            b.rig = new_rig  # the backend now speaks the new calibration, as reopen_with leaves it
+            b.write_goals(np.zeros(3))  # the job drives the servos itself
+            seen["after"] = len(backend.goals)
+            return "report"
+
+        assert ctl.run_paused(job, adopt=new_rig, stop_if=lambda r: r == "stopped early") == "report"
+        assert seen["running"] is False and seen["backend"] is backend and seen["after"] == seen["goals"] + 1
+        assert ctl.running and ctl.rig is new_rig and ctl.state().mode == "live"
+        assert math.degrees(ctl.limits.lower[1]) == pytest.approx(-20)
+        assert not ctl.set_joint("elbow", float("nan")) and ctl.set_joint("elbow", -50.0)
+        assert _poll(lambda: math.degrees(ctl.state().target[1]) == pytest.approx(-20))  # the new range
+
+        assert ctl.run_paused(lambda b: "stopped early", stop_if=lambda r: r == "stopped early") == "stopped early"
+        assert ctl.running and ctl.state().mode == "stopped" and backend.stopped_with == rig.on_stop
+
+        def broken(b):
+            raise RuntimeError("bus gone")
+
+        with pytest.raises(RuntimeError, match="bus gone"):
+            ctl.run_paused(broken, adopt=rig)
+        assert ctl.running and ctl.rig is new_rig  # nothing adopted; the loop goes on
+
+        def switched_then_broken(b):
+            b.rig = rig  # the servos were switched to a calibration, then the job failed
+            raise RuntimeError("far outside its new range")
+
+        with pytest.raises(RuntimeError, match="far outside"):
+            ctl.run_paused(switched_then_broken, adopt=rig)
+        assert ctl.running and ctl.rig is rig  # the controller's limits follow the servo map the backend has
+        other = rig_from_dict({**data, "bones": data["bones"][:2]}, RIG)
+        with pytest.raises(ValueError, match="other joints"):
+            ctl.run_paused(job, adopt=other)

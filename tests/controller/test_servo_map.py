@@ -3,7 +3,10 @@
 import math
 
 import numpy as np
+import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controller.dynamixel.servo_map import ServoMap
 from kinematics import rig_from_dict
@@ -53,3 +56,32 @@ def test_velocity_units():
     # 100 units of 0.229 rpm on a reversed 2:1 elbow: the joint turns at -22.9/2 rpm.
     rad_s = m.velocity_to_rad_s(np.array([0, 100, 0]), 0.229)
     assert math.isclose(rad_s[1], -22.9 / 2 * 2 * math.pi / 60, rel_tol=1e-12)
+
+
+def test_raw_ticks_by_hand():
+    rig = arm(direction=-1, gear=2.0, zero=3100)
+    m = ServoMap.from_rig(rig)
+    # The elbow, reversed at 2:1, turns its servo 2 * 4096 / 2pi ticks a radian, downward: 0.1 rad is
+    # 4096 * 0.1 / pi = 130.3797... ticks below 3100, not rounded; the wrist at -0.25 turn is 2048 - 1024.
+    raw = m.raw_ticks([0.0, 0.1, -math.pi / 2])
+    assert raw.dtype == np.float64
+    np.testing.assert_allclose(raw, [2048.0, 3100 - 409.6 / math.pi, 1024.0], rtol=0, atol=1e-9)
+    # Beyond the servo's travel it is not clipped either (a hand can push a limp joint there).
+    assert m.raw_ticks([0.0, -4.0, 0.0])[1] == pytest.approx(3100 + 4 * 4096 / math.pi)
+
+
+@settings(max_examples=60, deadline=None)
+# The elbow's -10..135 deg must fit the servo's 0..4095 ticks (load_rig refuses it otherwise): gear <= 1 and
+# a zero near the middle keep 135 deg within 1536 ticks of it.
+@given(direction=st.sampled_from([-1, 1]), gear=st.floats(0.25, 1.0), zero=st.integers(1600, 2450),
+       angles=st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3))
+def test_raw_ticks_is_the_affine_map_that_to_angles_and_to_ticks_share(direction, gear, zero, angles):
+    m = ServoMap.from_rig(arm(direction=direction, gear=gear, zero=zero))
+    raw = m.raw_ticks(angles)
+    # The elbow by the formula of the module docstring, written out: z + d * g * theta * n / 2pi.
+    assert raw[1] == pytest.approx(zero + direction * gear * angles[1] * 4096 / (2 * math.pi), abs=1e-9)
+    np.testing.assert_allclose(m.to_angles(raw), angles, rtol=0, atol=1e-12)
+    assert m.to_ticks(angles).tolist() == np.clip(np.rint(raw), m.min_ticks, m.max_ticks).astype(int).tolist()
+    # (..., J) in, (..., J) out: a batch of frames is each frame on its own.
+    batch = np.stack([angles, np.zeros(3), np.negative(angles)])
+    np.testing.assert_array_equal(m.raw_ticks(batch)[0], raw)
