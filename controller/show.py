@@ -24,7 +24,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from kinematics import ConfigError, Rig, load_rig
 from kinematics.config import load_yaml, pydantic_problems
 
-from controller.interpolate import Interp, Track, ease_handles, sample
+from controller.bezier import ease_handles
+from controller.interpolate import Interp, Track, sample
 
 InterpName = Literal["step", "linear", "cubic", "bezier", "min_jerk"]
 EaseName = Literal["in", "out", "in_out"]

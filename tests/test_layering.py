@@ -206,6 +206,17 @@ def test_no_import_loops():
     assert not problems, "\n".join(problems)
 
 
+def test_no_module_is_too_long_without_a_reason():
+    long = []
+    for path in our_files(ROOT):
+        rel = path.relative_to(ROOT).as_posix()
+        n = len(path.read_text(encoding="utf-8").splitlines())
+        if n > MAX_MODULE_LINES and rel not in LONG_MODULES:
+            long.append(f"{rel}: {n} lines (over {MAX_MODULE_LINES}); split it along its seams, or give the "
+                        "reason in LONG_MODULES")
+    assert not long, "\n".join(long)
+
+
 def test_a_module_of_every_layer_exists():
     layers = {layer_of(module_name(p, ROOT)) for p in our_files(ROOT)}
     assert layers == set(ALLOWED)

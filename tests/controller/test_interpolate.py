@@ -8,16 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.interpolate import PchipInterpolator
 
-from controller.interpolate import (
-    EASE_HANDLES,
-    Interp,
-    Track,
-    ease_handles,
-    pchip_slopes,
-    sample,
-    sample_derivative,
-    solve_bezier_time,
-)
+from controller.bezier import EASE_HANDLES, ease_handles, solve_bezier_time
+from controller.interpolate import Interp, Track, pchip_slopes, sample, sample_derivative
 
 # Reproducible and writes no example database into the tree.
 SETTINGS = settings(max_examples=60, deadline=None, derandomize=True, database=None)
