@@ -22,7 +22,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from kinematics import ConfigError, Rig, load_rig
-from kinematics.config import load_yaml, pydantic_problems
+from kinematics.config import pydantic_problems, read_yaml
 
 from controller.bezier import ease_handles
 from controller.interpolate import Interp, Track, sample
@@ -112,18 +112,95 @@ class Show:
 
 
 def load_show(path: str | Path, rig_path: str | Path | None = None, rig: Rig | None = None) -> Show:
-    """Read and check a show. `rig_path` (the CLI's --rig) or `rig` override the show's `rig:`."""
+    """Read and check a show. `rig_path` (the CLI's --rig) or `rig` override the show's `rig:`.
+
+    Raises `ConfigError` with every problem of the file at once: the schema's (a NaN, a misspelled key), then
+    what the checks against the rig find in the rest (an unknown joint, a key outside its range).
+    """
     path = Path(path)
-    data = load_yaml(path)
+    data, problems = read_yaml(path)  # a key written twice is told beside the rest
+    if data is None:
+        raise ConfigError(problems + [f"{path.name}: (top level): the file is empty; a show is a mapping with "
+                                      "`name`, `rig` and `tracks`"])
     if not isinstance(data, dict):
-        raise ConfigError([f"{path.name}: (top level): a show is a mapping with `name`, `rig` and `tracks`"])
+        raise ConfigError(problems + [f"{path.name}: (top level): a show is a mapping with `name`, `rig` and "
+                                      "`tracks`"])
+    kept = _Kept()
     try:
         spec = ShowSpec.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(pydantic_problems(path.name, exc, ShowSpec)) from None
-    if rig is None:
-        rig = load_rig(_rig_path(spec, path, rig_path))
-    return _build(spec, path, rig)
+        problems += pydantic_problems(path.name, exc, ShowSpec)
+        spec = _valid_part(data, exc, path, kept, rig_known=rig is not None or rig_path is not None)
+        if spec is None:
+            raise ConfigError(problems) from None
+    try:
+        if rig is None:
+            rig = load_rig(_rig_path(spec, path, rig_path))
+        show = _build(spec, path, rig, kept)
+    except ConfigError as exc:
+        raise ConfigError(problems + exc.problems) from None
+    if problems:
+        raise ConfigError(problems)
+    return show
+
+
+@dataclass
+class _Kept:
+    """Original positions of the keys and keyframes that `_valid_part` kept, so messages name them as written."""
+
+    keys: dict[str, list[int]] = field(default_factory=dict)  # track name -> index in the file of each kept key
+    keyframes: list[int] | None = None
+
+    def key_index(self, track: str, n: int):
+        return self.keys.get(track, range(n))
+
+    def keyframe_index(self, n: int):
+        return self.keyframes if self.keyframes is not None else range(n)
+
+
+def _valid_part(data: dict, exc: ValidationError, path: Path, kept: _Kept, rig_known: bool) -> ShowSpec | None:
+    """The part of a show the schema accepts, for the checks against the rig; None where nothing sound is left.
+
+    Each refused piece (told already) is left out at the smallest grain that keeps the rest: a key, a keyframe,
+    a pose entry, a track's field (a bad track is kept empty, so its joint name is still checked), a top-level
+    field. The positions of the keys and keyframes kept go into `kept`.
+    """
+    tracks = dict(data.get("tracks") or {}) if isinstance(data.get("tracks"), dict) else {}
+    poses = dict(data.get("poses") or {}) if isinstance(data.get("poses"), dict) else {}
+    keyframes = list(data.get("keyframes") or []) if isinstance(data.get("keyframes"), list) else []
+    top = {k: v for k, v in data.items() if k in ShowSpec.model_fields}
+    drop_keys: dict[str, set[int]] = {}
+    drop_keyframes: set[int] = set()
+    for err in exc.errors(include_url=False):
+        loc = tuple(err["loc"])
+        head = loc[0] if loc else None
+        if head == "tracks" and len(loc) >= 2 and loc[1] in tracks:
+            track = tracks[loc[1]] if isinstance(tracks[loc[1]], dict) else {}
+            if len(loc) >= 4 and loc[2] == "keys" and isinstance(loc[3], int):
+                drop_keys.setdefault(loc[1], set()).add(loc[3])
+            elif len(loc) >= 3:
+                track = {k: v for k, v in track.items() if k != loc[2]}
+            tracks[loc[1]] = track
+        elif head == "poses" and len(loc) >= 2 and loc[1] in poses:
+            pose = poses[loc[1]] if isinstance(poses[loc[1]], dict) else {}
+            poses[loc[1]] = {k: v for k, v in pose.items() if len(loc) < 3 or k != loc[2]}
+        elif head == "keyframes" and len(loc) >= 2 and isinstance(loc[1], int):
+            drop_keyframes.add(loc[1])
+        elif head == "rig" and not rig_known:
+            return None  # no rig to check the rest against
+        elif head is not None:  # a top-level field (a whole `tracks` that is no mapping is empty already)
+            top.pop(head, None)
+    for name, bad in drop_keys.items():
+        keys = tracks[name].get("keys") if isinstance(tracks[name].get("keys"), list) else []
+        kept.keys[name] = [i for i in range(len(keys)) if i not in bad]
+        tracks[name] = {**tracks[name], "keys": [keys[i] for i in kept.keys[name]]}
+    kept.keyframes = [i for i in range(len(keyframes)) if i not in drop_keyframes]
+    top.update(tracks=tracks, poses=poses, keyframes=[keyframes[i] for i in kept.keyframes])
+    top.setdefault("name", path.stem)
+    try:
+        return ShowSpec.model_validate(top)
+    except ValidationError:  # what was left out left something else unsound: the schema's lines must do
+        return None
 
 
 def _rig_path(spec: ShowSpec, path: Path, override) -> Path:
@@ -165,7 +242,7 @@ def _range_problem(rig: Rig, j: int, deg: float, where: str, file: str) -> list[
     return [f"{file}: {where}: {deg:g} deg is outside {joint.name}'s range {lo:g}..{hi:g} by {by:.3g} deg"]
 
 
-def _build(spec: ShowSpec, path: Path, rig: Rig) -> Show:
+def _build(spec: ShowSpec, path: Path, rig: Rig, kept: _Kept) -> Show:
     file = path.name
     problems: list[str] = []
     poses = _build_poses(spec, rig, file, problems)
@@ -178,9 +255,9 @@ def _build(spec: ShowSpec, path: Path, rig: Rig) -> Show:
             continue
         defaults[j] = track.interp
         keys[j] = [_Key(k.t, k.deg, k.interp, k.ease, k.handle_in, k.handle_out, f"tracks.{name}.keys[{i}]")
-                   for i, k in enumerate(track.keys)]
+                   for i, k in zip(kept.key_index(name, len(track.keys)), track.keys)]
         problems += _order_problems(keys[j], file)
-    _add_keyframes(spec, rig, keys, poses, file, problems)
+    _add_keyframes(spec, rig, keys, poses, file, problems, kept)
     tracks: list[Track | None] = [None] * rig.n_joints
     for j, js_keys in keys.items():
         if not js_keys:
@@ -214,8 +291,8 @@ def _build_poses(spec: ShowSpec, rig: Rig, file: str, problems: list[str]) -> di
     return poses
 
 
-def _add_keyframes(spec, rig, keys, poses, file, problems) -> None:
-    for i, kf in enumerate(spec.keyframes):
+def _add_keyframes(spec, rig, keys, poses, file, problems, kept: _Kept) -> None:
+    for i, kf in zip(kept.keyframe_index(len(spec.keyframes)), spec.keyframes):
         where = f"keyframes[{i}].pose"
         if kf.pose not in poses:
             near = difflib.get_close_matches(kf.pose, list(poses), n=1)

@@ -40,36 +40,41 @@ _SafeBase = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 class _UniqueKeyLoader(_SafeBase):
-    """SafeLoader that refuses a key written twice in one mapping.
+    """SafeLoader that notes every key written twice in one mapping (in ``duplicates``), keeping the last.
 
     PyYAML silently keeps the last of two equal keys; a puppeteer who pasted a second
-    `range_deg` under a joint would get whichever came last without a word.
+    `range_deg` under a joint would get whichever came last without a word. Noted rather than
+    raised, so that the rest of the file is still checked and every problem told in one pass.
     """
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self.duplicates: list[tuple[Any, int, int, int]] = []  # key, line, column, first line (0-based)
 
     def construct_mapping(self, node, deep=False):
         seen: dict[Any, int] = {}
         for key_node, _ in node.value:
             key = self.construct_object(key_node, deep=deep)
-            if key in seen:
-                raise yaml.MarkedYAMLError(
-                    problem=f"key {key!r} appears twice in one mapping (first on line {seen[key] + 1})",
-                    problem_mark=key_node.start_mark,
-                )
+            try:
+                first = seen.get(key)
+            except TypeError:  # an unhashable key: SafeConstructor says so below, with its line
+                break
+            if first is not None:
+                mark = key_node.start_mark
+                self.duplicates.append((key, mark.line, mark.column, first))
             seen[key] = key_node.start_mark.line
         return yaml.constructor.SafeConstructor.construct_mapping(self, node, deep=deep)
 
 
-def load_yaml(path: str | Path) -> Any:
-    """Parse a YAML file; syntax errors become a one-line `ConfigError` with the line."""
+def read_yaml(path: str | Path) -> tuple[Any, list[str]]:
+    """Parse a YAML file into (data, problems): a key written twice is a problem line, the rest still read.
+
+    A file that cannot be parsed at all (missing, binary, a syntax error) raises a one-line `ConfigError`.
+    """
     path = Path(path)
+    loader = _UniqueKeyLoader(_read_text(path))
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError([f"{path}: no such file"]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError([f"{path}: cannot read: {exc}"]) from None
-    try:
-        return yaml.load(text, Loader=_UniqueKeyLoader)
+        data = loader.get_single_data()
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark
         where = f"line {mark.line + 1} column {mark.column + 1}" if mark else "somewhere"
@@ -77,6 +82,39 @@ def load_yaml(path: str | Path) -> Any:
         raise ConfigError([f"{path.name}: {where}: YAML syntax: {problem}"]) from None
     except yaml.YAMLError as exc:
         raise ConfigError([f"{path.name}: YAML syntax: {exc}"]) from None
+    finally:
+        loader.dispose()
+    problems = [f"{path.name}: line {line + 1} column {col + 1}: YAML syntax: key {key!r} appears twice in one "
+                f"mapping (first on line {first + 1}); delete one" for key, line, col, first in loader.duplicates]
+    return data, problems
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Parse a YAML file; every problem (syntax, a key written twice) raises a `ConfigError` with its line."""
+    data, problems = read_yaml(path)
+    if problems:
+        raise ConfigError(problems)
+    return data
+
+
+def _read_text(path: Path) -> str:
+    """The file's text; a missing, unreadable, binary or non-UTF-8 file is one line naming it."""
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError([f"{path}: no such file"]) from None
+    except IsADirectoryError:
+        raise ConfigError([f"{path}: is a folder; give a YAML file"]) from None
+    except OSError as exc:
+        raise ConfigError([f"{path}: cannot read: {exc.strerror or exc}"]) from None
+    if b"\0" in raw:
+        raise ConfigError([f"{path.name}: not a text file (it holds NUL bytes); give a YAML file"])
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ConfigError([f"{path.name}: line {line}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                           f"{exc.start}); save it as UTF-8, or give a YAML file rather than a binary one"]) from None
 
 
 def _allowed_keys(model_cls, loc) -> list[str]:
@@ -110,24 +148,40 @@ def _inner_model(annotation):
 
 
 def pydantic_problems(name: str, exc, model_cls) -> list[str]:
-    """One line per pydantic error, worded for a puppeteer rather than a programmer."""
-    lines = []
-    for err in exc.errors(include_url=False):
+    """One line per pydantic error, worded for a puppeteer rather than a programmer.
+
+    A misspelled required key is one line, not two: ``nmae: unknown key; did you mean 'name'?`` stands
+    for pydantic's "name: missing" and "nmae: extra" together.
+    """
+    errors = exc.errors(include_url=False)
+    missing = {tuple(err["loc"]) for err in errors if err["type"] == "missing"}
+    meant: set[tuple] = set()  # the missing keys that a misspelled key stands for: told on its line
+    lines: list[tuple[tuple, str]] = []
+    for err in errors:
         loc = tuple(err["loc"])
         kind = err["type"]
+        where = f"{name}: {field_path(loc)}"
         if kind == "extra_forbidden":
-            key = loc[-1]
             allowed = _allowed_keys(model_cls, loc)
-            near = difflib.get_close_matches(str(key), allowed, n=1)
-            hint = f"; did you mean {near[0]!r}?" if near else ""
-            lines.append(f"{name}: {field_path(loc)}: unknown key{hint} (allowed: {', '.join(allowed)})")
+            near = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
+            if near and loc[:-1] + (near[0],) in missing:
+                meant.add(loc[:-1] + (near[0],))
+                lines.append((loc, f"{where}: unknown key; did you mean {near[0]!r}? (required, and not given)"))
+            else:
+                hint = f"; did you mean {near[0]!r}?" if near else ""
+                lines.append((loc, f"{where}: unknown key{hint} (allowed: {', '.join(allowed)})"))
         elif kind == "missing":
-            lines.append(f"{name}: {field_path(loc)}: missing (required)")
-        elif kind in ("finite_number",):
-            lines.append(f"{name}: {field_path(loc)}: must be a finite number, not {err.get('input')!r}")
+            lines.append((loc, f"{where}: missing (required)"))
+        elif kind == "finite_number":
+            lines.append((loc, f"{where}: must be a finite number, not {err.get('input')!r}"))
+        elif kind == "string_too_short":
+            lines.append((loc, f"{where}: must not be empty"))
+        elif kind == "too_short":
+            n = err.get("ctx", {}).get("min_length", 1)
+            lines.append((loc, f"{where}: empty; give at least {n} item{'s' if n != 1 else ''}"))
         else:
             msg = err["msg"]
             if msg.startswith("Value error, "):
                 msg = msg[len("Value error, "):]
-            lines.append(f"{name}: {field_path(loc)}: {msg}")
-    return lines
+            lines.append((loc, f"{where}: {msg}"))
+    return [line for loc, line in lines if not (loc in meant and loc in missing)]

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import difflib
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from .config import ConfigError, load_yaml, pydantic_problems
+from .config import ConfigError, pydantic_problems, read_yaml
 from .rig import AXIS_NAMES, Bone, Joint, Preflight, Rig, Servo, Shell, rotation_about
 from .servos import SERVO_MODELS
 
@@ -106,28 +107,44 @@ class RigSpec(_Spec):
     on_stop: Literal["hold", "relax"] = "hold"
     on_fault: Literal["stop", "continue"] = "stop"
     bus: BusSpec = BusSpec()
-    bones: list[BoneSpec] = Field(min_length=1)
+    bones: list[BoneSpec]
     shell: ShellSpec | None = None
     preflight: PreflightSpec = PreflightSpec()
 
+    @field_validator("bones")
+    @classmethod
+    def _has_a_root(cls, bones: list[BoneSpec]) -> list[BoneSpec]:
+        if not bones:
+            raise ValueError("empty; a rig needs at least one bone, its root (`name`, `length`, `origin`)")
+        return bones
+
 
 def load_rig(path: str | Path) -> Rig:
-    """Read, check and build a rig. Raises `ConfigError` (one line per problem)."""
+    """Read, check and build a rig. Raises `ConfigError` (one line per problem, every problem of the file)."""
     path = Path(path)
-    data = load_yaml(path)
-    return rig_from_dict(data, path)
+    data, problems = read_yaml(path)  # a key written twice is told beside the rest
+    try:
+        rig = rig_from_dict(data, path)
+    except ConfigError as exc:
+        raise ConfigError(problems + exc.problems) from None
+    if problems:
+        raise ConfigError(problems)
+    return rig
 
 
 def rig_from_dict(data, path: str | Path = "<rig>") -> Rig:
     """Check a parsed rig mapping and build the `Rig`; `path` names it in messages."""
     path = Path(path)
     name = path.name
+    if data is None:
+        raise ConfigError([f"{name}: (top level): the file is empty; a rig is a mapping with `name` and `bones`"])
     if not isinstance(data, dict):
         raise ConfigError([f"{name}: (top level): a rig is a mapping with `name` and `bones`"])
     try:
         spec = RigSpec.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(pydantic_problems(name, exc, RigSpec)) from None
+        # The schema's problems, and what the checks below find in the parts that stand on their own.
+        raise ConfigError(pydantic_problems(name, exc, RigSpec) + _check_parts(data, name)) from None
     problems = _check(spec, name)
     if problems:
         raise ConfigError(problems)
@@ -136,13 +153,75 @@ def rig_from_dict(data, path: str | Path = "<rig>") -> Rig:
 
 # --- checks: each returns problem lines, never raises -------------------------------
 
+@dataclass(frozen=True)
+class _Outline:
+    """What the name and tree checks read of one bone (None: not given, or not usable)."""
+
+    index: int
+    name: str | None
+    parent: str | None
+    joint: str | None = None
+    servo_id: int | None = None
+
+
+def _outline(spec: RigSpec) -> list[_Outline]:
+    return [_Outline(i, b.name, b.parent, b.joint.name if b.joint else None, b.joint.servo.id if b.joint else None)
+            for i, b in enumerate(spec.bones)]
+
+
 def _check(spec: RigSpec, name: str) -> list[str]:
-    problems = [*_check_names(spec, name), *_check_tree(spec, name)]
+    outline = _outline(spec)
+    problems = [*_check_names(outline, name), *_check_tree(outline, name)]
     for i, bone in enumerate(spec.bones):
         where = f"{name}: bones[{i}]"
         problems += _check_frame(bone, where)
         if bone.joint is not None:
             problems += _check_joint(bone.joint, f"{where}.joint")
+    return problems
+
+
+def _valid(model, data):
+    """`model` validated from `data`, or None where the schema refuses it (already told)."""
+    try:
+        return model.model_validate(data)
+    except ValidationError:
+        return None
+
+
+def _text(value) -> str | None:
+    return value if isinstance(value, str) and value else None
+
+
+def _check_parts(data: dict, name: str) -> list[str]:
+    """`_check` on a rig the schema refused: names and tree from the raw bones, frame and joint checks on every
+    bone (else every joint) that validates alone. So one pass tells a NaN length and a misspelled servo model."""
+    bones = data.get("bones")
+    if not isinstance(bones, list) or not bones:
+        return []
+    outline, problems = [], []
+    for i, raw in enumerate(bones):
+        raw = raw if isinstance(raw, dict) else {}
+        joint = raw.get("joint") if isinstance(raw.get("joint"), dict) else {}
+        servo = joint.get("servo") if isinstance(joint.get("servo"), dict) else {}
+        sid = servo.get("id")
+        outline.append(_Outline(i, _text(raw.get("name")), raw.get("parent"), _text(joint.get("name")),
+                                sid if isinstance(sid, int) and not isinstance(sid, bool) else None))
+    problems += _check_names(outline, name)
+    # The tree only when every bone's name and parent can be read: else a bone the schema refused would
+    # show up again as "no bone named ..." under its children.
+    if all(b.name is not None and (b.parent is None or _text(b.parent)) for b in outline):
+        problems += _check_tree(outline, name)
+    for i, raw in enumerate(bones):
+        where = f"{name}: bones[{i}]"
+        bone = _valid(BoneSpec, raw)
+        if bone is not None:
+            problems += _check_frame(bone, where)
+            joint = bone.joint
+        else:  # the bone is refused (told above); its joint may still stand on its own
+            joint = raw.get("joint") if isinstance(raw, dict) else None
+            joint = _valid(JointSpec, joint) if joint is not None else None
+        if joint is not None:
+            problems += _check_joint(joint, f"{where}.joint")
     return problems
 
 
@@ -157,17 +236,17 @@ def _duplicates(items: list[tuple[object, str]], what: str, name: str) -> list[s
     return out
 
 
-def _check_names(spec: RigSpec, name: str) -> list[str]:
-    bones = [(b.name, f"bones[{i}].name") for i, b in enumerate(spec.bones)]
-    joints = [(b.joint.name, f"bones[{i}].joint.name") for i, b in enumerate(spec.bones) if b.joint]
-    ids = [(b.joint.servo.id, f"bones[{i}].joint.servo.id") for i, b in enumerate(spec.bones) if b.joint]
+def _check_names(outline: list[_Outline], name: str) -> list[str]:
+    bones = [(b.name, f"bones[{b.index}].name") for b in outline if b.name is not None]
+    joints = [(b.joint, f"bones[{b.index}].joint.name") for b in outline if b.joint is not None]
+    ids = [(b.servo_id, f"bones[{b.index}].joint.servo.id") for b in outline if b.servo_id is not None]
     return (_duplicates(bones, "bone name", name) + _duplicates(joints, "joint name", name)
             + _duplicates(ids, "servo id", name))
 
 
-def _check_tree(spec: RigSpec, name: str) -> list[str]:
-    names = [b.name for b in spec.bones]
-    roots = [i for i, b in enumerate(spec.bones) if b.parent is None]
+def _check_tree(outline: list[_Outline], name: str) -> list[str]:
+    names = [b.name for b in outline]
+    roots = [b.index for b in outline if b.parent is None]
     problems = []
     if not roots:
         problems.append(f"{name}: bones: no root bone: exactly one bone must have no `parent`")
@@ -175,7 +254,8 @@ def _check_tree(spec: RigSpec, name: str) -> list[str]:
         listed = ", ".join(f"bones[{i}] ({names[i]})" for i in roots)
         problems.append(f"{name}: bones: {len(roots)} root bones ({listed}); exactly one may have no `parent`")
     parent_of = {}
-    for i, bone in enumerate(spec.bones):
+    for bone in outline:
+        i = bone.index
         if bone.parent is None:
             continue
         if bone.parent not in names:

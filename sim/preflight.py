@@ -7,12 +7,18 @@ from the rig's `preflight:` block (`kinematics.rig.Preflight`).
 
 Data form: ``times (T,)`` seconds of show time, ``goals``, ``present``, ``torque`` ``(T, J)`` in
 radians and newton metres, one row per control tick as the player ran it.
+
+A preflight stopped by SIGINT / SIGTERM (the player's stop request) has measured only part of the show:
+its result says so (``stopped_by``, ``stopped_at_s``) and never passes, so a CI timeout cannot turn a
+failing show green.
 """
 
 from __future__ import annotations
 
 import math
+import signal
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -82,6 +88,8 @@ class PreflightResult:
     torque: np.ndarray
     joints: list[JointPreflight]
     collisions: list[Collision]
+    stopped_by: int | None = None  # the signal that stopped the run part way (None: it ran to the show's end)
+    stopped_at_s: float = 0.0      # show time of the last tick measured when stopped
 
     @property
     def failures(self) -> list[str]:
@@ -92,7 +100,20 @@ class PreflightResult:
 
     @property
     def passed(self) -> bool:
-        return not self.failures
+        """Every threshold held over the whole show: an interrupted run never passes."""
+        return self.stopped_by is None and not self.failures
+
+    @property
+    def verdict(self) -> str:
+        """The report's last line: PASSED, FAILED, or INTERRUPTED (interrupted at t=... s, never passed)."""
+        if self.stopped_by is not None:
+            found = f"; {len(self.failures)} problem(s) found before it" if self.failures else ""
+            return (f"INTERRUPTED: preflight interrupted at t={self.stopped_at_s:.2f} s of {self.show.duration:g} s "
+                    f"by {signal.Signals(self.stopped_by).name}; not checked to the end, so neither passed nor "
+                    f"failed{found}")
+        if self.passed:
+            return "PASSED: the simulated puppet can perform this show"
+        return f"FAILED: {len(self.failures)} problem(s)"
 
 
 def _collision_line(c: Collision) -> str:
@@ -100,17 +121,29 @@ def _collision_line(c: Collision) -> str:
             f"({c.ticks} ticks, up to {c.depth_m * 1000:.0f} mm deep)")
 
 
-def run_preflight(show: Show, options: PlayOptions = PlayOptions()) -> PreflightResult:
-    """Play `show` on the simulated puppet as fast as the CPU allows and measure it."""
+def run_preflight(show: Show, options: PlayOptions = PlayOptions(),
+                  on_tick: Callable[[float], None] | None = None) -> PreflightResult:
+    """Play `show` on the simulated puppet as fast as the CPU allows and measure it.
+
+    `on_tick(show_time_s)` after every tick (the player's stop request is in place from the first). A SIGINT or
+    SIGTERM stops the run (the player brakes); the result measures the ticks before it and says so.
+    """
     backend = _RecordingSim(show.rig, start=show.start_pose)
     times: list[float] = []
-    player = Player(show, backend, clock=SimulatedClock(), options=options,
-                    on_tick=lambda report, t: times.append(t))
-    player.run()
+
+    def tick(report, t: float) -> None:
+        times.append(t)
+        if on_tick is not None:
+            on_tick(t)
+
+    report = Player(show, backend, clock=SimulatedClock(), options=options, on_tick=tick).run()
     n = len(times)  # braking ticks after a stop are not show ticks
-    position, torque, goal = (np.array(a)[:n] for a in zip(*backend.states))
+    J = show.rig.n_joints
+    position, torque, goal = ((np.array(a)[:n] for a in zip(*backend.states)) if n else
+                              (np.zeros((0, J)) for _ in range(3)))
     result = PreflightResult(show=show, times=np.array(times), goals=goal, present=position, torque=torque,
-                             joints=[], collisions=[])
+                             joints=[], collisions=[], stopped_by=report.stopped_by,
+                             stopped_at_s=max(report.show_time_s, 0.0))
     result.joints = _judge_joints(result)
     result.collisions = find_collisions(show.rig, position, result.times)
     return result
@@ -122,11 +155,12 @@ def _judge_joints(r: PreflightResult) -> list[JointPreflight]:
     out = []
     for j, joint in enumerate(rig.joints):
         err = np.degrees(np.abs(r.present[:, j] - r.goals[:, j]))
-        k = int(np.argmax(err))
+        k = int(np.argmax(err)) if err.size else 0
         stall = joint.servo.model.stall_torque_nm * joint.servo.gear_ratio
         tq = np.abs(r.torque[:, j])
         past = np.degrees(np.maximum(joint.lower - r.present[:, j], r.present[:, j] - joint.upper).max(initial=0.0))
-        jp = JointPreflight(joint=joint.name, peak_error_deg=float(err[k]), peak_error_t=float(r.times[k]),
+        jp = JointPreflight(joint=joint.name, peak_error_deg=float(err.max(initial=0.0)),
+                            peak_error_t=float(r.times[k]) if err.size else 0.0,
                             peak_torque_nm=float(tq.max(initial=0.0)), stall_nm=stall,
                             saturated_s=float(np.count_nonzero(tq >= SATURATION_FRACTION * stall) * dt),
                             past_range_deg=max(float(past), 0.0))
@@ -232,13 +266,19 @@ def preflight_report(result: PreflightResult):
     lines = [Text(f) for f in result.failures]
     if lim.self_collisions == "warn":
         lines += [Text("warning: " + _collision_line(c)) for c in result.collisions]
-    verdict = "PASSED: the simulated puppet can perform this show" if result.passed else \
-        f"FAILED: {len(result.failures)} problem(s)"
-    return Group(table, *lines, Text(verdict, style="bold green" if result.passed else "bold red"))
+    style = "bold green" if result.passed else "bold yellow" if result.stopped_by is not None else "bold red"
+    return Group(table, *lines, Text(result.verdict, style=style))
 
 
 def _mark(text: str, bad: bool) -> str:
     return f"[bold red]{text} ![/]" if bad else text
+
+
+def plot_title(result: PreflightResult) -> str:
+    """``preflight: wave on arm3 (passed)``, ``(FAILED)`` or ``(interrupted at t=2.31 s)``."""
+    how = (f"interrupted at t={result.stopped_at_s:.2f} s" if result.stopped_by is not None else
+           "passed" if result.passed else "FAILED")
+    return f"preflight: {result.show.name} on {result.show.rig.name} ({how})"
 
 
 def plot_preflight(result: PreflightResult, path) -> None:
@@ -270,9 +310,10 @@ def plot_preflight(result: PreflightResult, path) -> None:
     axes.flat[0].legend(fontsize=7, loc="upper right")
     for ax in axes[-1]:
         ax.set_xlabel("show time s", fontsize=8)
-    fig.suptitle(f"preflight: {result.show.name} on {rig.name} "
-                 f"({'passed' if result.passed else 'FAILED'})", fontsize=10)
+    fig.suptitle(plot_title(result), fontsize=10)
     fig.tight_layout()
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
+        # The title in the file's metadata too, where the format has it (PNG's tEXt, PDF's Info).
+        metadata = {"Title": plot_title(result)} if tmp.suffix.lower() in (".png", ".pdf", ".svg") else None
+        fig.savefig(tmp, dpi=110, metadata=metadata)
     plt.close(fig)

@@ -14,20 +14,27 @@ Commands:
   calibrate RIG    set each joint's zero_ticks, direction and range by moving the puppet by hand
   import MODEL.glb --map servos.yaml --out DIR   a rigged, skinned, animated glTF as a rig, a shell and shows
 
-Every command takes --help. Exit status: 0 fine, 1 a preflight (check --sim) failed, 2 a bad file or argument,
-3 a start refused (a servo far outside its range), 4 a bus or servo fault,
-130 / 143 stopped by Ctrl-C / SIGTERM.
+Every command takes --help. Exit status: 0 fine, 1 a preflight (check --sim) failed, 2 a bad file, argument
+or output path (checked before anything runs), 3 a start refused (a servo far outside its range), 4 a bus or
+servo fault, 130 / 143 stopped by Ctrl-C / SIGTERM (one line; files are written whole or not at all).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
+from contextlib import contextmanager
 
 from kinematics import ConfigError
 
 EXIT_BAD_INPUT = 2
+
+#: Commands that take SIGINT / SIGTERM themselves (brake, the rig's on_stop, the emulator closed) and say
+#: how they stopped. Every other command moves no servo: `main` stops it with one line and 130 / 143.
+OWN_SIGNALS = frozenset({"play", "live", "calibrate", "emulate"})
 
 #: Every command: name -> (module, the function that adds its parser, the one-line help).
 #: Registered by name: only the command being run is imported (`puppetrig check` must not pay for
@@ -77,15 +84,71 @@ def _command_in(argv: list[str]) -> str | None:
     return None
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C's KeyboardInterrupt, so that the same `finally` blocks clean up
+    (`kinematics.files.atomic_path` removes its temporary file) and nothing half-written is left."""
+
+    signum = signal.SIGTERM
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
+
+
+@contextmanager
+def _sigterm_raises():
+    """SIGTERM raises `Terminated` inside the block (SIGINT raises KeyboardInterrupt already)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _interruption(exc: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C / SIGTERM behind `exc`, if one is in its chain (a writer that failed as the signal
+    reached it and its child process, an ffmpeg say, turned into a one-line ConfigError)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
+def _interrupted(command: str, stop: KeyboardInterrupt) -> int:
+    signum = getattr(stop, "signum", signal.SIGINT)
+    how = "Ctrl-C (SIGINT)" if signum == signal.SIGINT else signal.Signals(signum).name
+    print(f"{command}: interrupted by {how}; stopped before the end, no file half-written", file=sys.stderr)
+    return 128 + signum
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(_command_in(argv)).parse_args(argv)
+    if args.command in OWN_SIGNALS:
+        try:
+            return args.func(args)
+        except ConfigError as exc:
+            return _bad_input(exc)
     try:
-        return args.func(args)
+        with _sigterm_raises():
+            return args.func(args)
     except ConfigError as exc:
-        for line in exc.problems:
-            print(line, file=sys.stderr)
-        return EXIT_BAD_INPUT
+        stop = _interruption(exc)
+        return _bad_input(exc) if stop is None else _interrupted(args.command, stop)
+    except KeyboardInterrupt as stop:
+        return _interrupted(args.command, stop)
+
+
+def _bad_input(exc: ConfigError) -> int:
+    for line in exc.problems:
+        print(line, file=sys.stderr)
+    return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":

@@ -1,4 +1,8 @@
-"""`puppetrig check RIG|SHOW`: validate a rig (its bone table) or a show against its rig; `--sim` preflights it."""
+"""`puppetrig check RIG|SHOW`: validate a rig (its bone table) or a show against its rig; `--sim` preflights it.
+
+Every problem of the file is told at once, one line each (exit 2). A preflight stopped by Ctrl-C / SIGTERM says
+where it stopped and exits 130 / 143, never PASSED.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +11,13 @@ import sys
 from pathlib import Path
 
 from kinematics import ConfigError, Rig, load_rig
-from kinematics.config import load_yaml
+from kinematics.config import read_yaml
 
 EXIT_OK, EXIT_PREFLIGHT_FAILED = 0, 1
+#: Keys only a show has (a rig has `bones`): how `check` tells which kind of file it was given.
+SHOW_KEYS = ("tracks", "keyframes", "poses", "rig", "loop")
+#: What matplotlib writes (Agg, PDF, SVG, PS backends), by the suffix it goes by.
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".webp", ".tif", ".tiff", ".eps", ".ps")
 
 
 def _axis_label(rig: Rig, joint) -> str:
@@ -50,8 +58,21 @@ def _console():
 
 def cmd_check(args) -> int:
     path = Path(args.file)
-    data = load_yaml(path)
-    if isinstance(data, dict) and ("tracks" in data or "keyframes" in data):
+    if args.plot is not None and not args.sim:
+        raise ConfigError([f"--plot: draws the preflight of a show; add --sim (puppetrig check {path} --sim "
+                           f"--plot {args.plot})"])
+    if args.plot is not None:
+        from controller.cli.outputs import check_output
+
+        check_output("--plot", args.plot, suffixes=PLOT_SUFFIXES, inputs=[path])
+    data, _ = read_yaml(path)  # which kind of file; its problems are told by the loader below
+    if data is None:
+        raise ConfigError([f"{path.name}: (top level): the file is empty; a rig is a mapping with `name` and "
+                           "`bones`, a show one with `name`, `rig` and `tracks`"])
+    if not isinstance(data, dict):
+        raise ConfigError([f"{path.name}: (top level): neither a rig nor a show; a rig is a mapping with `name` "
+                           "and `bones`, a show one with `name`, `rig` and `tracks`"])
+    if "bones" not in data and any(key in data for key in SHOW_KEYS):
         from controller.show import load_show
 
         show = load_show(path, rig_path=args.rig)
@@ -61,6 +82,11 @@ def cmd_check(args) -> int:
         if args.sim:
             return _preflight(show, args.plot)
         return EXIT_OK
+    if args.sim:
+        raise ConfigError([f"--sim: preflights a show; {path.name} is a rig, not a show: give a show that plays "
+                           "on it"])
+    if args.rig is not None:
+        raise ConfigError([f"--rig: the rig to check a show against; {path.name} is a rig, not a show"])
     rig = load_rig(path)
     _console().print(rig_table(rig))
     return EXIT_OK
@@ -69,13 +95,21 @@ def cmd_check(args) -> int:
 def _preflight(show, plot_path) -> int:
     from sim.preflight import plot_preflight, preflight_report, run_preflight
 
-    if plot_path is not None and not Path(plot_path).parent.is_dir():
-        raise ConfigError([f"--plot: folder {Path(plot_path).parent} does not exist"])
-    result = run_preflight(show)
+    started = []
+
+    def first_tick(show_t: float) -> None:  # said once the player runs (and its Ctrl-C / SIGTERM stop is set)
+        if not started:
+            started.append(show_t)
+            print(f"preflight: simulating {show.duration:g} s of {show.name} on {show.rig.name}; Ctrl-C stops it",
+                  file=sys.stderr, flush=True)
+
+    result = run_preflight(show, on_tick=first_tick)
     _console().print(preflight_report(result))
     if plot_path is not None:
         plot_preflight(result, plot_path)
         print(f"wrote {plot_path}")
+    if result.stopped_by is not None:
+        return 128 + result.stopped_by
     return EXIT_OK if result.passed else EXIT_PREFLIGHT_FAILED
 
 
@@ -89,5 +123,6 @@ def add_check_parser(sub) -> None:
                        help="also play the show on the MuJoCo puppet and report tracking error, torque against "
                             "stall, saturation, range hits and self-collisions; exit 1 when a threshold of the "
                             "rig's `preflight:` block is crossed")
-    check.add_argument("--plot", metavar="PNG", help="with --sim: draw goal vs simulated angle and torque per joint")
+    check.add_argument("--plot", metavar="PNG",
+                       help="with --sim: draw goal vs simulated angle and torque per joint (.png, .pdf, .svg, ...)")
     check.set_defaults(func=cmd_check)

@@ -53,9 +53,11 @@ def add_import_parser(sub) -> None:
 
 
 def cmd_import(args) -> int:
+    from controller.cli.outputs import check_output_folder
     from controller.gltf.frames import describe_tangents, describe_up
     from controller.gltf.importer import import_gltf
 
+    check_output_folder("--out", args.out)  # made by the import, once nothing can fail before the files
     result = import_gltf(args.model, args.mapping, args.out, name=args.name, tolerance_deg=args.tolerance_deg,
                          up=args.up)
     for line in result.warnings:

@@ -69,6 +69,10 @@ def cmd_live(args) -> int:
         raise ConfigError(["--midi-in: needs --midi-map FILE to know which control moves which joint"])
     from pathlib import Path
 
+    if args.show and not args.no_desk:  # teach mode saves into it: a bad path is told now, not at the first save
+        from controller.cli.outputs import check_output
+
+        check_output("--show", args.show, suffixes=(".yaml", ".yml"), example=f"{rig.name}-taught.yaml")
     shows = {}
     if args.show and (Path(args.show).exists() or args.no_desk):
         show = load_show(args.show, rig=rig)

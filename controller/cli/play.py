@@ -38,6 +38,10 @@ def cmd_play(args) -> int:
     from controller.player import EXIT_START_REFUSED, Player, PlayOptions
     from controller.show import load_show
 
+    if args.log is not None:  # before anything is opened: a bad path must not cost a run, or move a servo
+        from controller.cli.outputs import check_output
+
+        check_output("--log", args.log, inputs=[p for p in (args.show, args.rig) if p], in_place=True)
     show = load_show(args.show, rig_path=args.rig)
     if show.rig.n_joints == 0:
         raise ConfigError([f"{show.rig.path.name}: bones: the rig has no joints, so there is nothing to play"])

@@ -91,15 +91,12 @@ def _raw_formatter():
 # --------------------------------------------------------------------------- checks
 
 
-def _check_out(out: Path, allowed=SUFFIXES) -> str:
-    from kinematics import ConfigError
+def _check_out(out: Path, allowed=SUFFIXES, inputs=()) -> str:
+    """The output's suffix, once `controller.cli.outputs.check_output` has found the path writable."""
+    from controller.cli.outputs import check_output
 
-    suffix = out.suffix.lower()
-    if suffix not in allowed:
-        raise ConfigError([f"--out: {out.name}: unknown suffix {suffix or '(none)'!r}; use {', '.join(allowed)}"])
-    if not out.parent.is_dir():
-        raise ConfigError([f"--out: folder {out.parent} does not exist; create it first or choose another path"])
-    return suffix
+    check_output("--out", out, suffixes=allowed, inputs=inputs)
+    return out.suffix.lower()
 
 
 def _parse_size(text: str) -> tuple[int, int]:
@@ -165,7 +162,7 @@ def cmd_preview(args) -> int:
     from controller.show import load_show
 
     out = Path(args.out)
-    suffix = _check_out(out)
+    suffix = _check_out(out, inputs=[p for p in (args.show, args.rig) if p])
     if suffix in GLTF_SUFFIXES:
         return _export_gltf(args, out)
     if args.tolerance_deg is not None:
@@ -320,6 +317,8 @@ def cmd_weights(args) -> int:
     from skin_preview.shell import shell_for, weights_path
     from skin_preview.weights import save_weights
 
+    if args.out:  # before the rig is read: a bad path is told at once
+        _check_out(Path(args.out), allowed=(".npz",), inputs=[args.rig])
     rig = load_rig(args.rig)
     method = args.method
     if method is None:

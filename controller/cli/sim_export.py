@@ -13,20 +13,20 @@ import argparse
 import sys
 from pathlib import Path
 
-from kinematics import ConfigError, load_rig
+from kinematics import load_rig
 from kinematics.files import write_atomic
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 
 def cmd_sim_export(args) -> int:
+    from controller.cli.outputs import check_output
+
+    out = check_output("OUT", args.out, inputs=[args.rig], example=Path(args.rig).stem + ".xml")
     from sim.model import to_mjcf
     from skin_preview.shell import shell_for
 
     rig = load_rig(args.rig)
-    out = Path(args.out)
-    if out.is_dir():
-        raise ConfigError([f"{out}: is a folder; give a file name such as {out / (rig.name + '.xml')}"])
     shell = shell_for(rig) if rig.shell is not None else None  # MuJoCo's viewer shows it as a skin
     write_atomic(out, to_mjcf(rig, shell))
     return EXIT_OK

@@ -105,3 +105,101 @@ def test_every_command_has_its_own_help(command, capsys):
         main([command, "--help"])
     assert exit_.value.code == 0
     assert f"usage: puppetrig {command}" in capsys.readouterr().out
+
+
+# --- bad paths and bad input: one line, exit 2, before anything runs (issue 15) -----------------------------------
+
+SHOWS, RIGS = ROOT / "configs" / "shows", ROOT / "configs" / "rigs"
+
+
+def _one_line_exit_2(argv, capsys) -> str:
+    assert main([str(a) for a in argv]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in captured.err, captured.err
+    return err[0]
+
+
+@pytest.mark.parametrize("flag,argv", [
+    ("--log", ["play", SHOWS / "wave.yaml", "--backend", "mock", "--log", "{out}/x.csv"]),
+    ("--out", ["preview", SHOWS / "wave.yaml", "--out", "{out}/x.png"]),
+    ("--plot", ["check", SHOWS / "wave.yaml", "--sim", "--plot", "{out}/x.png"]),
+    ("OUT", ["sim", "export", RIGS / "arm3.yaml", "{out}/x.xml"]),
+    ("--out", ["weights", RIGS / "arm3.yaml", "--out", "{out}/x.npz"]),
+    ("--out", ["import", "{out}/../model.glb", "--out", "{out}/sub"]),
+    ("--show", ["live", RIGS / "arm3.yaml", "--backend", "mock", "--show", "{out}/taught.yaml"]),
+], ids=["play", "preview", "check", "sim-export", "weights", "import", "live-teach"])
+def test_every_output_path_is_checked_before_the_run(tmp_path, capsys, flag, argv):
+    """Regression (issue 15): `play --log DIR/missing/x.csv` crashed with a traceback and exit 1 after the
+    servos had started; the others named no flag or no path. Now: the flag, the path, exit 2, nothing made."""
+    missing = tmp_path / "missing"
+    argv = [str(a).format(out=missing) for a in argv]
+    line = _one_line_exit_2(argv, capsys)
+    path = next(a for a in argv if a.startswith(str(missing)) and a != f"{missing}/../model.glb")
+    assert line.startswith(f"{flag}: {path}: folder {missing}") and "does not exist" in line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_log_path_that_is_a_folder_or_the_show_is_refused(tmp_path, capsys):
+    show = tmp_path / "wave.yaml"
+    show.write_text((SHOWS / "wave.yaml").read_text().replace("../rigs/", f"{RIGS}/"))
+    line = _one_line_exit_2(["play", show, "--backend", "dry", "--log", tmp_path], capsys)
+    assert line.startswith(f"--log: {tmp_path}: is a folder")
+    line = _one_line_exit_2(["play", show, "--backend", "dry", "--log", show], capsys)
+    assert line.startswith(f"--log: {show}: is an input of this command")
+    assert show.read_text().startswith("name: wave") or "wave" in show.read_text()
+
+
+def test_import_out_inside_a_file_names_the_file(tmp_path, capsys):
+    (tmp_path / "afile").write_text("")
+    line = _one_line_exit_2(["import", tmp_path / "m.glb", "--out", tmp_path / "afile" / "sub"], capsys)
+    assert line == f"--out: {tmp_path / 'afile' / 'sub'}: {tmp_path / 'afile'} is a file, not a folder"
+
+
+def test_check_reports_every_problem_of_a_rig_at_once(tmp_path, capsys):
+    text = (RIGS / "arm3.yaml").read_text()
+    text = text.replace("length: 0.20", "length: .nan", 1).replace("model: XL430-W250", "model: XL430-W25")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text)
+    assert main(["check", str(bad)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert any("length: must be a finite number" in line for line in err)
+    assert sum("unknown servo model 'XL430-W25'" in line for line in err) == text.count("model: XL430-W25") == 3
+
+
+def test_check_reports_every_problem_of_a_show_at_once(tmp_path, capsys):
+    show = tmp_path / "bad.yaml"
+    show.write_text(f"name: bad\nrig: {RIGS / 'arm3.yaml'}\ntracks:\n"
+                    "  elbow: {keys: [[0, 0], [1, .nan], [2, 300]]}\n  elbo: {keys: [[0, 0]]}\n")
+    assert main(["check", str(show)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert [line.split(": ")[1] for line in err] == ["tracks.elbow.keys[1].deg", "tracks.elbo", "tracks.elbow.keys[2]"]
+
+
+@pytest.mark.parametrize("content,says", [
+    (b"", "bad.yaml: (top level): the file is empty"),
+    (b"# a show, one day\n", "bad.yaml: (top level): the file is empty"),
+    (b"- elbow\n", "bad.yaml: (top level): neither a rig nor a show"),
+    (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR", "bad.yaml: not a text file"),
+    (b"name: arm\nbones: []\n", "bad.yaml: bones: empty; a rig needs at least one bone"),
+    (b"nmae: arm\nbones: [{name: b, length: 0.1}]\n", "bad.yaml: nmae: unknown key; did you mean 'name'?"),
+])
+def test_check_says_one_clear_line(tmp_path, capsys, content, says):
+    """Regression (issue 15): an empty show was told "a rig is a mapping", empty bones leaked pydantic's
+    wording, a binary file raised UnicodeDecodeError's, a misspelled key cost a second "missing" line."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_bytes(content)
+    line = _one_line_exit_2(["check", bad], capsys)
+    assert line.startswith(says)
+    assert "List should have" not in line and "codec" not in line
+
+
+def test_check_refuses_options_it_would_ignore(capsys):
+    """Regression (issue 15): `check SHOW --plot` without --sim and `check RIG --sim` did nothing, silently."""
+    line = _one_line_exit_2(["check", SHOWS / "wave.yaml", "--plot", "x.png"], capsys)
+    assert line.startswith("--plot: draws the preflight of a show; add --sim")
+    assert not Path("x.png").exists()
+    line = _one_line_exit_2(["check", RIGS / "arm3.yaml", "--sim"], capsys)
+    assert line.startswith("--sim: preflights a show; arm3.yaml is a rig")
+    line = _one_line_exit_2(["check", RIGS / "arm3.yaml", "--rig", RIGS / "head.yaml"], capsys)
+    assert line.startswith("--rig: the rig to check a show against; arm3.yaml is a rig")

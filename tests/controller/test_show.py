@@ -158,3 +158,50 @@ def test_rig_override(tmp_path):
     path = write(tmp_path, {"name": "t", "tracks": {"jaw": {"keys": [[0, 0], [1, 20]]}}})
     show = load_show(path, rig_path=CONFIGS / "rigs" / "head.yaml")
     assert show.rig.name == "head"
+
+
+# --- every problem at once (issue 15) ----------------------------------------------------------------------------
+
+def test_nan_misspelled_joint_and_out_of_range_key_in_one_pass(tmp_path):
+    """Regression (issue 15): a NaN stopped the check, so the other two were told only one fix later."""
+    path = show_of(tmp_path, {"elbow": {"keys": [[0, 0], [1, float("nan")], [2, 300]]},
+                              "elbo": {"keys": [[0, 0]]}})
+    lines = problems(path).splitlines()
+    assert lines == ["show.yaml: tracks.elbow.keys[1].deg: must be a finite number, not nan",
+                     "show.yaml: tracks.elbo: no joint named 'elbo' in rig arm3; did you mean 'elbow'?",
+                     # keys[2] as written in the file, though keys[1] was left out of the checks
+                     "show.yaml: tracks.elbow.keys[2]: 300 deg is outside elbow's range -10..135 by 165 deg"]
+
+
+def test_schema_problems_in_keyframes_and_poses_still_check_the_rest(tmp_path):
+    path = show_of(tmp_path, {"wrist": {"interp": "cubicc", "keys": [[0, 0], [1, 500]]}},
+                   [{"t": -1, "pose": "up"}, {"t": 2, "pose": "upp"}], {"up": {"shoulder": float("inf"), "elbw": 5}})
+    msg = problems(path)
+    assert "tracks.wrist.interp: Input should be" in msg
+    assert "keyframes[0].t: Input should be greater than or equal to 0" in msg
+    assert "poses.up.shoulder: must be a finite number" in msg
+    assert "poses.up.elbw: no joint named 'elbw' in rig arm3; did you mean 'elbow'?" in msg
+    assert "keyframes[1].pose: no pose named 'upp'; did you mean 'up'?" in msg
+    assert "tracks.wrist.keys[1]: 500 deg is outside wrist's range" in msg
+
+
+def test_a_misspelled_required_key_is_one_line(tmp_path):
+    path = write(tmp_path, {"nmae": "t", "rig": str(CONFIGS / "rigs" / "arm3.yaml"), "tracks": {}})
+    assert problems(path).splitlines() == ["show.yaml: nmae: unknown key; did you mean 'name'? (required, and not given)"]
+
+
+def test_empty_show_file_is_told_so(tmp_path):
+    path = tmp_path / "show.yaml"
+    path.write_text("# nothing yet\n")
+    assert problems(path).splitlines() == ["show.yaml: (top level): the file is empty; a show is a mapping with "
+                                           "`name`, `rig` and `tracks`"]
+
+
+def test_key_written_twice_is_told_with_the_rest(tmp_path):
+    path = tmp_path / "show.yaml"
+    path.write_text(f"name: t\nrig: {CONFIGS / 'rigs' / 'arm3.yaml'}\ntracks:\n"
+                    "  elbow: {keys: [[0, 0], [1, 300]]}\n  elbow: {keys: [[0, 0], [1, 200]]}\n")
+    lines = problems(path).splitlines()
+    assert len(lines) == 2
+    assert lines[0].startswith("show.yaml: line 5 column 3: YAML syntax: key 'elbow' appears twice")
+    assert "200 deg is outside elbow's range" in lines[1]  # the last one written, as PyYAML keeps it

@@ -194,3 +194,70 @@ def test_all_problems_reported_at_once(arm):
 def test_not_a_mapping():
     with pytest.raises(ConfigError, match=r"x.yaml: \(top level\): a rig is a mapping"):
         rig_from_dict(["bones"], "x.yaml")
+
+
+# --- every problem at once, one clear line each (issue 15) -------------------------------------------------------
+
+def test_nan_length_and_three_misspelled_models_in_one_pass(arm):
+    """Regression (issue 15): the NaN stopped the check; the three servo models were told only after its fix."""
+    arm["bones"][1]["length"] = float("nan")
+    for i in (1, 2, 3):
+        arm["bones"][i]["joint"]["servo"]["model"] = "XL430-W25"
+    lines = problems(arm).splitlines()
+    assert lines[0] == "arm3.yaml: bones[1].length: must be a finite number, not nan"
+    assert [line.split(": ")[1] for line in lines[1:]] == [f"bones[{i}].joint.servo.model" for i in (1, 2, 3)]
+
+
+def test_a_refused_bone_still_has_its_names_and_tree_checked(arm):
+    arm["bones"][2]["length"] = "long"
+    arm["bones"][3]["parent"] = "forarm"
+    arm["bones"][3]["joint"]["servo"]["id"] = 1
+    msg = problems(arm)
+    assert "bones[2].length: " in msg
+    assert "bones[3].parent: no bone named 'forarm'; did you mean 'forearm'?" in msg
+    assert "bones[3].joint.servo.id: duplicate servo id 1" in msg
+
+
+def test_a_misspelled_required_key_is_one_line(arm):
+    arm["bones"][2]["joint"]["nmae"] = arm["bones"][2]["joint"].pop("name")
+    assert problems(arm).splitlines() == [
+        "arm3.yaml: bones[2].joint.nmae: unknown key; did you mean 'name'? (required, and not given)"]
+
+
+def test_empty_bones_is_one_plain_line(arm):
+    arm["bones"] = []
+    assert problems(arm).splitlines() == [
+        "arm3.yaml: bones: empty; a rig needs at least one bone, its root (`name`, `length`, `origin`)"]
+
+
+def test_empty_name_is_plain():
+    assert "name: must not be empty" in problems({"name": "", "bones": [{"name": "b", "length": 0.1}]})
+
+
+def test_empty_file(tmp_path):
+    path = tmp_path / "x.yaml"
+    path.write_text("")
+    with pytest.raises(ConfigError) as info:
+        load_rig(path)
+    assert info.value.problems == ["x.yaml: (top level): the file is empty; a rig is a mapping with `name` and `bones`"]
+
+
+@pytest.mark.parametrize("content,says", [(b"\x89PNG\r\n\x1a\n\x00\x00", "not a text file (it holds NUL bytes)"),
+                                          (b"name: caf\xe9\n", "line 1: not UTF-8 text (byte 0xe9 at offset 9)")])
+def test_binary_or_non_utf8_file_is_one_line(tmp_path, content, says):
+    path = tmp_path / "x.yaml"
+    path.write_bytes(content)
+    with pytest.raises(ConfigError) as info:
+        load_rig(path)
+    assert len(info.value.problems) == 1 and says in info.value.problems[0]
+    assert info.value.problems[0].startswith("x.yaml: ")
+
+
+def test_every_key_written_twice_is_told_with_the_other_problems(tmp_path):
+    path = tmp_path / "twice.yaml"
+    path.write_text("name: x\nname: y\ncontrol_rate_hz: 1\ncontrol_rate_hz: 0\nbones: []\n")
+    with pytest.raises(ConfigError) as info:
+        load_rig(path)
+    lines = info.value.problems
+    assert [line.split(": ")[1] for line in lines[:2]] == ["line 2 column 1", "line 4 column 1"]
+    assert any("control_rate_hz: " in line for line in lines[2:]) and any("bones: empty" in line for line in lines)

@@ -92,3 +92,33 @@ def test_bones_meeting_collide(tmp_path):
     # Both stand upright 0.2 m apart; tipping them toward each other by 45 deg makes them cross.
     hits = find_collisions(rig, np.radians([[0, 0], [-45, 45]]), np.array([0.0, 1.0]))
     assert [(c.bone_a, c.bone_b, c.first_t) for c in hits] == [("front", "back", 1.0)]
+
+
+# --- an interrupted preflight never passes (issue 15) ------------------------------------------------------------
+
+def test_interrupted_preflight_is_neither_passed_nor_failed(tmp_path, capsys):
+    """Regression (issue 15): a Ctrl-C stopped the player, and the partial run was reported PASSED (exit 0)."""
+    import os
+    import signal
+
+    from sim.preflight import plot_title, preflight_report
+
+    path = _show(tmp_path, arm3(), {"elbow": {"keys": [{"t": 0, "deg": 0, "ease": "in_out"}, [3.0, 40]]}})
+    show = load_show(path)
+
+    def ctrl_c_at_one_second(t):  # a real SIGINT to this process, as a terminal sends it, mid-show
+        if t >= 1.0 and not fired:
+            fired.append(t)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    fired = []
+    result = run_preflight(show, on_tick=ctrl_c_at_one_second)
+    assert result.stopped_by == signal.SIGINT and not result.passed and result.failures == []
+    assert 1.0 <= result.stopped_at_s < 3.0 and result.times[-1] == result.stopped_at_s
+    assert f"interrupted at t={result.stopped_at_s:.2f} s" in result.verdict and "PASSED" not in result.verdict
+    assert "interrupted at t=" in plot_title(result) and "passed" not in plot_title(result)
+    from rich.console import Console
+
+    console = Console(width=140, record=True)
+    console.print(preflight_report(result))
+    assert "PASSED" not in console.export_text()
