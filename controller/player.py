@@ -9,6 +9,13 @@ The clock is injected (`controller.clock`): `MonotonicClock` sleeps for real, `S
 advances (for ``--fast`` and tests). Stopping: a SIGINT / SIGTERM sets a flag that the loop sees within
 one tick; the player then brakes every joint to rest inside its acceleration limit, applies the rig's
 ``on_stop`` and returns the signal in the report (the CLI exits 130 / 143).
+
+A show with sound runs on the audio device's clock (`controller.audio.clock`): `on_show_start(clock_t, show_t)`
+is told, once the soft start is planned, the clock time of the show's first frame, so the sound starts on it
+(``lead_s`` holds the pose that long first, so the first frame is not already in the device's buffer);
+`on_show_end()` is told once when the motion stops (its end, a stop request before the brake, a fault), so the
+sound stops with it. A clock that loses its source (the sound device gone) raises `ClockLost`: the player brakes,
+on the system clock the audio clock fell back to, applies ``on_stop`` and reports the fault.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ class PlayOptions:
     end_s: float | None = None  # --to (default: the show's end)
     loops: int = 1              # --loops: the show's duration times this many
     soft_start_fraction: float = 0.5  # of the speed/accel limits, for the move to the first frame
+    lead_s: float = 0.0         # held at the present pose before the soft start (a soundtrack's device buffer)
 
 
 @dataclass
@@ -65,6 +73,10 @@ class PlayReport:
         if self.fault is not None:
             return EXIT_FAULT
         return 0 if self.stopped_by is None else 128 + self.stopped_by
+
+
+class ClockLost(BackendError):
+    """The clock the show runs on lost its source (a sound device that vanished); it runs on, on the system clock."""
 
 
 class TickLog:
@@ -111,7 +123,9 @@ class Player:
 
     def __init__(self, show: Show, backend: Backend, clock: Clock | None = None,
                  options: PlayOptions = PlayOptions(), log_path: str | Path | None = None,
-                 on_tick: Callable[[PlayReport, float], None] | None = None):
+                 on_tick: Callable[[PlayReport, float], None] | None = None,
+                 on_show_start: Callable[[float, float], None] | None = None,
+                 on_show_end: Callable[[], None] | None = None):
         if options.speed <= 0 or not math.isfinite(options.speed):
             raise ValueError(f"--speed must be a positive number, got {options.speed}")
         self.show, self.backend = show, backend
@@ -120,6 +134,7 @@ class Player:
         self.options = options
         self.log_path = log_path
         self.on_tick = on_tick
+        self.on_show_start, self.on_show_end = on_show_start, on_show_end
         self.report = PlayReport()
         self.stop_request = StopSignals()
 
@@ -150,8 +165,15 @@ class Player:
                 stream = CommandStream(self.rig, self.backend, self.clock)
                 self._play(stream, log_file)
         except BackendError as exc:
+            self._end_show()
             self.report.fault = str(exc)
+            if isinstance(exc, ClockLost) and stream is not None and stream.limiter is not None:
+                try:
+                    stream.brake()  # the servos still answer: to rest inside the limits before on_stop
+                except BackendError as lost:  # ... unless the bus went too: on_stop is tried below
+                    log.error("could not brake: %s", lost)
         finally:
+            self._end_show()
             try:
                 if stream is not None:  # a dead bus cannot take on_stop: said, and the port still released
                     failed = stream.stop(self.rig.on_stop)
@@ -162,6 +184,11 @@ class Player:
                     log_file.close()
         return self.report
 
+    def _end_show(self) -> None:
+        hook, self.on_show_end = self.on_show_end, None  # once
+        if hook is not None:
+            hook()
+
     def _play(self, stream: CommandStream, log_file: TickLog | None) -> None:
         start_s, end_s = self._show_span()
         stream.start()
@@ -169,10 +196,15 @@ class Player:
         step_s = dt * self.options.speed
         block_start, block = 0, self._sample(start_s + np.arange(BLOCK_TICKS) * step_s)
         soft = stream.soft_start(block[0], speed_fraction=self.options.soft_start_fraction)
+        if self.options.lead_s > 0:  # held where it stands, at rest, before the move to the first frame
+            hold = np.repeat(stream.limiter.position[None], math.ceil(self.options.lead_s / dt), axis=0)
+            soft = np.concatenate([hold, soft])
         n_soft = len(soft)
         n_total = n_soft + ticks_for(end_s - start_s, step_s)
         self.report.soft_start_ticks = n_soft
         stream.reschedule(restart_time=True)  # tick 0 is due once the plan is made, not before
+        if self.on_show_start is not None:  # the soundtrack starts on the show's first frame
+            self.on_show_start(stream.t0 + n_soft * dt, start_s)
         while True:
             tick = stream.wait(last=n_total - 1)
             i = tick.index
@@ -194,6 +226,7 @@ class Player:
                 self.on_tick(self.report, show_t)
             if self.stop_request.signum is not None:
                 self.report.stopped_by = self.stop_request.signum
+                self._end_show()
                 stream.brake(on_tick=None if log_file is None else
                              lambda _, cmd: log_file.row(show_t, False, cmd, stream.state.position))
                 return

@@ -7,7 +7,10 @@ a joint the show leaves alone, which holds its rest angle 0) in radians and seco
 Key forms: ``[t_s, deg]``, ``[t_s, deg, interp]`` or a mapping ``{t, deg, interp, ease, in, out}``.
 A key's interp governs the segment from it to the next key; ``ease: in | out | in_out`` is a bezier
 preset; explicit ``in``/``out`` handles ``[dt_s, ddeg]`` make their segment bezier. Keyframes put a
-key on every track their pose names.
+key on every track their pose names. ``audio: {file, offset_s, gain_db}`` names the show's soundtrack
+(`ShowAudio`: a path and its place on the show's timeline; `controller.audio` decodes and plays it).
+A track may be ``{from_audio: {threshold_db, ...}}`` instead of keys: checked here, made from the sound by
+the `generate` that `load_show`'s caller passes (the core does not import `controller.audio`).
 """
 
 from __future__ import annotations
@@ -61,9 +64,31 @@ class KeySpec(_Spec):
         return self
 
 
+class FromAudioSpec(_Spec):
+    """``tracks: {jaw: {from_audio: {...}}}``: the track is made from the show's sound each time the show is
+    loaded (`controller.audio.jaw`, wired in by the CLI). Each field left out takes `puppetrig jaw`'s default;
+    levels are the file's own dBFS, before `audio.gain_db`."""
+
+    threshold_db: float | None = Field(default=None, gt=-120, lt=0)
+    attack_ms: float | None = Field(default=None, ge=0, le=2000)
+    release_ms: float | None = Field(default=None, ge=0, le=5000)
+    open: float | None = Field(default=None, gt=0, le=1)
+    lead_ms: float | None = Field(default=None, ge=0, le=1000)
+    tolerance_deg: float | None = Field(default=None, gt=0, le=10)
+    full_db: float | None = Field(default=None, gt=-120, le=0)
+    band_hz: tuple[float, float] | None = None  # (low, high) Hz; checked where the track is made
+
+
 class TrackSpec(_Spec):
     interp: InterpName = "cubic"
     keys: list[KeySpec] = Field(default_factory=list)
+    from_audio: FromAudioSpec | None = None
+
+    @model_validator(mode="after")
+    def _keys_or_sound(self):
+        if self.from_audio is not None and self.keys:
+            raise ValueError("give `keys` or `from_audio` (the track made from the show's sound), not both")
+        return self
 
 
 class KeyframeSpec(_Spec):
@@ -73,13 +98,43 @@ class KeyframeSpec(_Spec):
     ease: EaseName | None = None
 
 
+class AudioSpec(_Spec):
+    file: str = Field(min_length=1)
+    offset_s: float = 0.0  # show time at which the file's first sample plays; negative trims the start
+    gain_db: float = Field(default=0.0, ge=-60, le=20)  # past +20 dB a voice line only clips
+
+
 class ShowSpec(_Spec):
     name: str = Field(min_length=1)
     rig: str | None = None
     loop: bool = False
+    audio: AudioSpec | None = None
     poses: dict[str, dict[str, float]] = Field(default_factory=dict)
     tracks: dict[str, TrackSpec] = Field(default_factory=dict)
     keyframes: list[KeyframeSpec] = Field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class ShowAudio:
+    """A show's soundtrack as written: the file (resolved against the show's folder), where its first sample
+    plays in show time, its gain. `where` names the field for messages ("wave.yaml: audio.file"). Decoding is
+    `controller.audio.soundtrack`'s (the show itself stays free of sound libraries)."""
+
+    path: Path
+    offset_s: float = 0.0
+    gain_db: float = 0.0
+    where: str = "audio.file"
+
+
+@dataclass(frozen=True)
+class GeneratedTrack:
+    """A track the show asks to be made from its sound: joint index `joint`, the `from_audio` fields written
+    (`options`, without the ones left out) and `where` ("talk.yaml: tracks.jaw.from_audio") for messages."""
+
+    joint: int
+    name: str
+    options: dict
+    where: str
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,6 +148,8 @@ class Show:
     tracks: tuple[Track | None, ...]
     poses: dict[str, np.ndarray] = field(repr=False)
     duration: float = 0.0
+    audio: ShowAudio | None = None
+    generated: tuple[GeneratedTrack, ...] = ()  # made by `load_show(generate=...)`; their tracks[j] are then set
 
     def sample(self, times) -> np.ndarray:
         """Joint angles (T, J) radians at show times (T,) seconds; wraps when the show loops."""
@@ -111,8 +168,13 @@ class Show:
         return self.sample([0.0])[0]
 
 
-def load_show(path: str | Path, rig_path: str | Path | None = None, rig: Rig | None = None) -> Show:
+def load_show(path: str | Path, rig_path: str | Path | None = None, rig: Rig | None = None,
+              generate=None) -> Show:
     """Read and check a show. `rig_path` (the CLI's --rig) or `rig` override the show's `rig:`.
+
+    generate : ``(Show) -> Show``, what makes the tracks a show asks for with ``from_audio`` (`Show.generated`;
+      the core cannot import the sound code, so the caller hands it in: `controller.cli.shows.load_show_for_cli`).
+      Without it such a show is refused (one line naming the track): a jaw left silent would be a wrong show.
 
     Raises `ConfigError` with every problem of the file at once: the schema's (a NaN, a misspelled key), then
     what the checks against the rig find in the rest (an unknown joint, a key outside its range).
@@ -141,7 +203,10 @@ def load_show(path: str | Path, rig_path: str | Path | None = None, rig: Rig | N
         raise ConfigError(problems + exc.problems) from None
     if problems:
         raise ConfigError(problems)
-    return show
+    if show.generated and generate is None:
+        raise ConfigError([f"{show.generated[0].where}: this command plays keyed tracks only; write the keys "
+                           f"with `puppetrig jaw AUDIO --into {path.name} --out SHOW.yaml`"])
+    return generate(show) if show.generated else show
 
 
 @dataclass
@@ -248,16 +313,27 @@ def _build(spec: ShowSpec, path: Path, rig: Rig, kept: _Kept) -> Show:
     poses = _build_poses(spec, rig, file, problems)
     keys: dict[int, list[_Key]] = {}
     defaults: dict[int, str] = {}
+    generated: list[GeneratedTrack] = []
     for name, track in spec.tracks.items():
         j, bad = _joint_lookup(rig, name, f"tracks.{name}", file)
         problems += bad
         if j is None:
             continue
+        if track.from_audio is not None:
+            generated.append(GeneratedTrack(j, name, track.from_audio.model_dump(exclude_none=True),
+                                            f"{file}: tracks.{name}.from_audio"))
+            if spec.audio is None:
+                problems.append(f"{file}: tracks.{name}.from_audio: makes the track from the show's sound; give "
+                                "the show `audio: {file: voice.wav}`")
         defaults[j] = track.interp
         keys[j] = [_Key(k.t, k.deg, k.interp, k.ease, k.handle_in, k.handle_out, f"tracks.{name}.keys[{i}]")
                    for i, k in zip(kept.key_index(name, len(track.keys)), track.keys)]
         problems += _order_problems(keys[j], file)
     _add_keyframes(spec, rig, keys, poses, file, problems, kept)
+    for g in generated:
+        if keys.get(g.joint):
+            problems.append(f"{g.where}: keyframes also set {g.name}; take it out of their poses (its track is "
+                            "made from the sound)")
     tracks: list[Track | None] = [None] * rig.n_joints
     for j, js_keys in keys.items():
         if not js_keys:
@@ -269,11 +345,26 @@ def _build(spec: ShowSpec, path: Path, rig: Rig, kept: _Kept) -> Show:
         problems += _handle_problems(js_keys, file)
         if not problems:
             tracks[j] = _track(js_keys, defaults.get(j, "cubic"))
+    audio = _audio(spec, path, problems)
     if problems:
         raise ConfigError(problems)
     duration = max((float(t.times[-1]) for t in tracks if t is not None), default=0.0)
     return Show(name=spec.name, path=path, rig=rig, loop=spec.loop, tracks=tuple(tracks),
-                poses=poses, duration=duration)
+                poses=poses, duration=duration, audio=audio, generated=tuple(generated))
+
+
+def _audio(spec: ShowSpec, path: Path, problems: list[str]) -> ShowAudio | None:
+    """The soundtrack's path, checked as far as is cheap here (the file is there); its samples are checked
+    where they are decoded."""
+    if spec.audio is None:
+        return None
+    where = f"{path.name}: audio.file"
+    file = path.parent / spec.audio.file
+    if not file.exists():
+        problems.append(f"{where}: {file}: no such file (the path is relative to the show's folder)")
+    elif file.is_dir():
+        problems.append(f"{where}: {file}: is a folder, not a sound file")
+    return ShowAudio(path=file, offset_s=spec.audio.offset_s, gain_db=spec.audio.gain_db, where=where)
 
 
 def _build_poses(spec: ShowSpec, rig: Rig, file: str, problems: list[str]) -> dict[str, np.ndarray]:

@@ -281,8 +281,12 @@ def plot_title(result: PreflightResult) -> str:
     return f"preflight: {result.show.name} on {result.show.rig.name} ({how})"
 
 
-def plot_preflight(result: PreflightResult, path) -> None:
-    """Goal against simulated angle, and torque as a fraction of stall, per moving joint (PNG)."""
+def plot_preflight(result: PreflightResult, path, waveform=None) -> None:
+    """Goal against simulated angle, and torque as a fraction of stall, per moving joint (PNG).
+
+    waveform : (times (M,) show s, low (M,), high (M,)) the soundtrack's envelope in [-1, 1], drawn in a strip
+    under the joint curves on the same time axis; None for a silent show.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -292,7 +296,12 @@ def plot_preflight(result: PreflightResult, path) -> None:
     moving = [j for j in range(rig.n_joints) if np.ptp(result.goals[:, j]) > 1e-9] or list(range(rig.n_joints))
     cols = 2 if len(moving) > 3 else 1
     rows = math.ceil(len(moving) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(7 * cols, 2.1 * rows), squeeze=False, sharex=True)
+    strip = waveform is not None
+    fig = plt.figure(figsize=(7 * cols, 2.1 * rows + 1.2 * strip))
+    grid = fig.add_gridspec(rows + strip, cols, height_ratios=[1.0] * rows + [0.55] * strip)
+    first = fig.add_subplot(grid[0, 0])
+    axes = np.array([[first if (r, c) == (0, 0) else fig.add_subplot(grid[r, c], sharex=first)
+                      for c in range(cols)] for r in range(rows)])
     for ax, j in zip(axes.flat, moving):
         joint = rig.joints[j]
         ax.plot(result.times, np.degrees(result.goals[:, j]), color="0.3", lw=1.2, label="goal")
@@ -308,7 +317,16 @@ def plot_preflight(result: PreflightResult, path) -> None:
     for ax in axes.flat[len(moving):]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7, loc="upper right")
-    for ax in axes[-1]:
+    bottom = axes[-1]
+    if strip:
+        times, low, high = waveform
+        sound = fig.add_subplot(grid[rows, :], sharex=first)
+        sound.fill_between(times, low, high, color="tab:purple", lw=0.4, alpha=0.8)
+        sound.set_ylim(-1.05, 1.05)
+        sound.set_ylabel("audio", fontsize=8)
+        sound.tick_params(labelsize=7)
+        bottom = [sound]
+    for ax in bottom:
         ax.set_xlabel("show time s", fontsize=8)
     fig.suptitle(plot_title(result), fontsize=10)
     fig.tight_layout()

@@ -6,7 +6,8 @@ of arrays that the preview writes beside them.
 
 Files are written atomically (:func:`kinematics.files.atomic_path`): a temporary file in the
 destination's folder, then ``os.replace``, so a reader sees the old file or the new one. PNG and GIF
-go through imageio's Pillow plugin, MP4 through imageio-ffmpeg (H.264, yuv420p). Pillow stores a run
+go through imageio's Pillow plugin, MP4 through imageio-ffmpeg (H.264, yuv420p; a soundtrack, when given, is
+muxed in as AAC by :mod:`skin_preview.mux`). Pillow stores a run
 of identical GIF frames as one frame with their summed duration, so a GIF of a show with holds has
 fewer frames than were rendered (the timing is the same). Pillow and imageio are imported by the
 functions that use them.
@@ -123,20 +124,33 @@ def _even(im: np.ndarray) -> np.ndarray:
     return np.pad(im, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge") if (h % 2 or w % 2) else im
 
 
-def write_mp4(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int:
-    """Write frames as an H.264 MP4 at ``fps``, atomically, streaming them to ffmpeg; returns the count."""
+def write_mp4(path: str | Path, frames: Iterable[np.ndarray], fps: float, audio=None) -> int:
+    """Write frames as an H.264 MP4 at ``fps``, atomically, streaming them to ffmpeg; returns the count.
+
+    audio : optional ``(samples (N, C) float32, rate)``, sound on the video's timeline (sample 0 plays with
+        frame 0), muxed in as AAC by :func:`skin_preview.mux.mux_audio`.
+    """
     import imageio.v2 as iio2
 
     count = 0
     with atomic_path(path) as tmp:
-        writer = iio2.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264", quality=8,
-                                 pixelformat="yuv420p", macro_block_size=1, ffmpeg_log_level="error")
+        silent = tmp.with_name(tmp.stem + ".silent.mp4")  # the pictures alone, before the sound is muxed in
         try:
-            for frame in frames:
-                writer.append_data(_even(_check_image(frame)))
-                count += 1
+            writer = iio2.get_writer(silent if audio is not None else tmp, format="FFMPEG", mode="I", fps=fps,
+                                     codec="libx264", quality=8, pixelformat="yuv420p", macro_block_size=1,
+                                     ffmpeg_log_level="error")
+            try:
+                for frame in frames:
+                    writer.append_data(_even(_check_image(frame)))
+                    count += 1
+            finally:
+                writer.close()
+            if audio is not None:
+                from skin_preview.mux import mux_audio
+
+                mux_audio(silent, audio[0], audio[1], tmp)
         finally:
-            writer.close()
+            silent.unlink(missing_ok=True)
     return count
 
 
@@ -152,9 +166,14 @@ def write_npz(path: str | Path, **arrays) -> None:
 WRITERS = {".gif": write_gif, ".mp4": write_mp4}
 
 
-def write_frames(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int:
-    """Write an animation by the suffix of ``path``: ``.gif`` or ``.mp4``. Returns the frame count."""
+def write_frames(path: str | Path, frames: Iterable[np.ndarray], fps: float, audio=None) -> int:
+    """Write an animation by the suffix of ``path``: ``.gif`` or ``.mp4``. Returns the frame count.
+    audio : ``(samples (N, C), rate)`` for an MP4 (see :func:`write_mp4`); a GIF has no sound, so it is refused."""
     suffix = Path(path).suffix.lower()
     if suffix not in WRITERS:
         raise ConfigError([f"{path}: unknown animation suffix {suffix!r}; use .gif or .mp4"])
+    if audio is not None:
+        if suffix != ".mp4":
+            raise ConfigError([f"{path}: a {suffix} has no sound; write an .mp4 to hear the soundtrack"])
+        return write_mp4(path, frames, fps, audio=audio)
     return WRITERS[suffix](path, frames, fps)

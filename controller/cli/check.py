@@ -73,14 +73,19 @@ def cmd_check(args) -> int:
         raise ConfigError([f"{path.name}: (top level): neither a rig nor a show; a rig is a mapping with `name` "
                            "and `bones`, a show one with `name`, `rig` and `tracks`"])
     if "bones" not in data and any(key in data for key in SHOW_KEYS):
-        from controller.show import load_show
+        from controller.cli.shows import load_show_for_cli as load_show  # makes from_audio tracks
 
         show = load_show(path, rig_path=args.rig)
+        audio = None
+        if show.audio is not None:  # decoded before anything is said: a bad file is its one line, exit 2
+            from controller.audio.decode import read_audio
+
+            audio = read_audio(show.audio.path, show.audio.where)
         from controller.cli.show_report import show_report
 
-        _console().print(show_report(show))
-        if args.sim:
-            return _preflight(show, args.plot)
+        _console().print(show_report(show, audio))
+        if args.sim:  # the preflight runs on a simulated clock: the sound is not played, only drawn
+            return _preflight(show, args.plot, audio)
         return EXIT_OK
     if args.sim:
         raise ConfigError([f"--sim: preflights a show; {path.name} is a rig, not a show: give a show that plays "
@@ -92,7 +97,7 @@ def cmd_check(args) -> int:
     return EXIT_OK
 
 
-def _preflight(show, plot_path) -> int:
+def _preflight(show, plot_path, audio=None) -> int:
     from sim.preflight import plot_preflight, preflight_report, run_preflight
 
     started = []
@@ -106,11 +111,29 @@ def _preflight(show, plot_path) -> int:
     result = run_preflight(show, on_tick=first_tick)
     _console().print(preflight_report(result))
     if plot_path is not None:
-        plot_preflight(result, plot_path)
+        plot_preflight(result, plot_path, waveform=_waveform(show, audio))
         print(f"wrote {plot_path}")
     if result.stopped_by is not None:
         return 128 + result.stopped_by
     return EXIT_OK if result.passed else EXIT_PREFLIGHT_FAILED
+
+
+#: Columns of the waveform drawn under the joint curves: its peak envelope, not every sample.
+WAVEFORM_COLUMNS = 4000
+
+
+def _waveform(show, audio):
+    """(times (M,) show s, low (M,), high (M,)): the sound's min/max per column, placed on the show's timeline."""
+    if audio is None:
+        return None
+    import numpy as np
+
+    mono = audio.mono() * np.float32(10 ** (show.audio.gain_db / 20))
+    per = max(1, math.ceil(len(mono) / WAVEFORM_COLUMNS))
+    pad = (-len(mono)) % per
+    cols = np.pad(mono, (0, pad)).reshape(-1, per)
+    times = show.audio.offset_s + (np.arange(len(cols)) + 0.5) * per / audio.rate
+    return times, np.clip(cols.min(axis=1), -1, 1), np.clip(cols.max(axis=1), -1, 1)
 
 
 def add_check_parser(sub) -> None:

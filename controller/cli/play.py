@@ -1,13 +1,23 @@
-"""`puppetrig play SHOW`: the player from the command line, with a progress line."""
+"""`puppetrig play SHOW`: the player from the command line, with a progress line.
+
+A show with `audio:` plays its sound (miniaudio) on the default output or `--audio-device`, and the control
+loop runs on that device's clock (`controller.audio.clock.AudioClock`), so motion and sound cannot drift apart.
+The sound starts on the show's first frame, after the soft start, and stops with the motion (its end, Ctrl-C,
+SIGTERM, a fault). `--no-audio` plays the motion on the system clock; `--fast` runs ignore the sound.
+"""
 
 from __future__ import annotations
 
 import math
 import sys
 import time
+from pathlib import Path
 
 from controller.cli.backends import add_backend_arguments, make_backend
 
+#: Held at the present pose before the soft start when sound plays: the device's buffer (30 ms) is already
+#: rendered when the show is placed on it, and the clock has this long to settle on the device's rate.
+AUDIO_LEAD_S = 0.1
 
 
 def add_play_parser(sub) -> None:
@@ -15,7 +25,7 @@ def add_play_parser(sub) -> None:
                           description="Play a show: a soft start from the present pose to the show's first "
                                       "frame, then every tick through the safety limits to the backend. "
                                       "Ctrl-C or SIGTERM brakes to rest and applies the rig's on_stop.")
-    play.add_argument("show", help="the show YAML file")
+    play.add_argument("show", nargs="?", help="the show YAML file")
     play.add_argument("--rig", help="play on this rig instead of the show's `rig:`")
     add_backend_arguments(play)
     play.add_argument("--fast", action="store_true", help="simulated clock: no sleeping (simulation-only runs)")
@@ -25,6 +35,14 @@ def add_play_parser(sub) -> None:
     play.add_argument("--loops", type=int, default=1, metavar="N", help="play the show N times (default 1)")
     play.add_argument("--log", metavar="FILE", help="write one CSV row per tick (goal and present angles)")
     play.add_argument("--quiet", action="store_true", help="no progress line")
+    play.add_argument("--no-audio", action="store_true",
+                      help="play the motion without the show's sound, on the system clock (a machine with no "
+                           "sound device)")
+    play.add_argument("--audio-device", metavar="NAME|INDEX",
+                      help="the sound output: a number or (part of) a name from --list-audio-devices, or `null` "
+                           "(miniaudio's null device: the sound is discarded, its clock still runs the show); "
+                           "default: the system's default output")
+    play.add_argument("--list-audio-devices", action="store_true", help="list the sound outputs and exit")
     play.set_defaults(func=cmd_play)
 
 
@@ -36,8 +54,12 @@ def cmd_play(args) -> int:
     from controller.safety import StartRefused
 
     from controller.player import EXIT_START_REFUSED, Player, PlayOptions
-    from controller.show import load_show
+    from controller.cli.shows import load_show_for_cli as load_show  # makes from_audio tracks
 
+    if args.list_audio_devices:
+        return _list_audio_devices()
+    if args.show is None:
+        raise ConfigError(["play: give the show YAML file to play (puppetrig play SHOW)"])
     if args.log is not None:  # before anything is opened: a bad path must not cost a run, or move a servo
         from controller.cli.outputs import check_output
 
@@ -56,18 +78,25 @@ def cmd_play(args) -> int:
     end = total if args.end is None else args.end
     if not 0 <= args.start <= end <= total + 1e-9:
         raise ConfigError([f"--from/--to: {args.start:g}..{end:g} s must lie within the show's 0..{total:g} s"])
-    options = PlayOptions(speed=args.speed, start_s=args.start, end_s=end, loops=args.loops)
-    backend = make_backend(args.backend, show.rig, port=args.port, baudrate=args.baud)
-    clock = SimulatedClock() if args.fast else MonotonicClock()
-    progress = None if args.quiet else _Progress(show, end)
-    player = Player(show, backend, clock=clock, options=options, log_path=args.log,
-                    on_tick=progress.update if progress else None)
-    try:
-        with progress or _nothing():
-            report = player.run()
-    except StartRefused as exc:
-        print(str(exc), file=sys.stderr)
-        return EXIT_START_REFUSED
+    soundtrack = _soundtrack(args, show)  # decoded before anything opens: a bad file moves nothing
+    with _playback(args, soundtrack, show.rig) as playback:  # no sound device: exit 2, nothing moved
+        options = PlayOptions(speed=args.speed, start_s=args.start, end_s=end, loops=args.loops,
+                              lead_s=AUDIO_LEAD_S if playback else 0.0)
+        backend = make_backend(args.backend, show.rig, port=args.port, baudrate=args.baud)
+        clock = playback.clock if playback else SimulatedClock() if args.fast else MonotonicClock()
+        progress = None if args.quiet else _Progress(show, end)
+        player = Player(show, backend, clock=clock, options=options, log_path=args.log,
+                        on_tick=progress.update if progress else None,
+                        on_show_start=soundtrack.start_at if playback else None,
+                        on_show_end=soundtrack.mute if playback else None)
+        try:
+            with progress or _nothing():
+                report = player.run()
+        except StartRefused as exc:
+            print(str(exc), file=sys.stderr)
+            return EXIT_START_REFUSED
+    if playback and playback.error:
+        print(f"{show.name}: the sound failed while playing: {playback.error}", file=sys.stderr)
     for fault in report.faults:
         print(f"{show.name}: fault, played on: {fault}", file=sys.stderr)
     if report.fault:
@@ -80,9 +109,50 @@ def cmd_play(args) -> int:
     return report.exit_code
 
 
+def _soundtrack(args, show):
+    """The show's decoded sound when this run plays it (None: a silent show, --no-audio, --fast)."""
+    from kinematics import ConfigError
+
+    if show.audio is None or args.no_audio or args.fast:
+        if args.audio_device is not None and show.audio is None:
+            print(f"{show.name}: has no `audio:`; --audio-device is not used", file=sys.stderr)
+        return None
+    if args.speed != 1:
+        raise ConfigError([f"--speed: {args.speed:g}: a show with sound plays at speed 1 (the sound cannot "
+                           "follow); add --no-audio to play the motion alone at another speed"])
+    from controller.audio.soundtrack import load_soundtrack
+
+    return load_soundtrack(show, loops=args.loops)
+
+
+def _playback(args, soundtrack, rig):
+    """The soundtrack playing on its device (a context manager), or a null context for a silent run."""
+    if soundtrack is None:
+        return _nothing(None)
+    from controller.audio.device import Playback
+
+    return Playback(soundtrack, device=args.audio_device, on_fault=rig.on_fault,
+                    what=f"{Path(args.show).name}'s audio")
+
+
+def _list_audio_devices() -> int:
+    from controller.audio.device import list_devices
+
+    outputs = list_devices()
+    if not outputs:
+        print("no sound outputs found; `--audio-device null` plays on miniaudio's null device (sound discarded), "
+              "--no-audio on the system clock")
+    for out in outputs:
+        print(f"{out.index}: {out.name} ({out.backend})")
+    return 0
+
+
 class _nothing:
+    def __init__(self, value=None):
+        self.value = value
+
     def __enter__(self):
-        return self
+        return self.value
 
     def __exit__(self, *exc):
         return False

@@ -4,7 +4,7 @@ The output's suffix picks what `preview` writes:
   .png   one frame (at --at T, default the middle of the show), or with --sheet N a contact sheet
          of N frames evenly spaced from the show's start to its end, each labelled with its time
   .gif   the whole show at --fps (Pillow merges runs of identical frames, keeping their time)
-  .mp4   the whole show at --fps, H.264
+  .mp4   the whole show at --fps, H.264, with the show's `audio:` muxed in (AAC, from the first frame)
   .npz   no rendering: vertices (F, V, 3) float32, the deformed shell; times (F,) s; faces (n, 3)
          int32; angles (F, J) rad; joint_names; method (and with --compare: compare_vertices,
          compare_method); the whole show at --fps, or one frame with --at
@@ -159,7 +159,7 @@ def cmd_preview(args) -> int:
     from kinematics import ConfigError
     from skin_preview.shell import shell_for
 
-    from controller.show import load_show
+    from controller.cli.shows import load_show_for_cli as load_show
 
     out = Path(args.out)
     suffix = _check_out(out, inputs=[p for p in (args.show, args.rig) if p])
@@ -175,6 +175,7 @@ def cmd_preview(args) -> int:
                            f"{', '.join(m for m in METHODS if m != args.method)}"])
     show = load_show(args.show, rig_path=args.rig)
     times = _times(args, show, suffix)
+    sound = _soundtrack(show, suffix, len(times), args.fps)  # a bad sound file stops here, before any rendering
     rig = show.rig
     shell = shell_for(rig, args.weights)
     angles = show.sample(times)
@@ -185,12 +186,15 @@ def cmd_preview(args) -> int:
         _write_npz(out, rig, shell, times, angles, methods)
         what = f"{len(times)} frames x {shell.n_vertices} vertices"
     else:
-        count = _render(args, out, suffix, rig, shell, times, angles, methods, width, height)
+        count = _render(args, out, suffix, rig, shell, times, angles, methods, width, height, sound)
         elapsed = time.perf_counter() - started
         panel = f"{width * len(methods)}x{height}"
         what = (f"{'contact sheet of ' if args.sheet else ''}{count} frame{'s' if count != 1 else ''}, "
                 f"{panel}, in {elapsed:.1f} s")
-    print(f"wrote {out}: {what}, {' | '.join(methods)} skinning of {shell.n_vertices} vertices")
+    print(f"wrote {out}: {what}, {' | '.join(methods)} skinning of {shell.n_vertices} vertices"
+          + (f", with {show.audio.path.name} ({sound[0].shape[1]} ch, {sound[1]} Hz)" if sound else ""))
+    if show.audio is not None and sound is None and suffix == ".gif":
+        print(f"note: a GIF has no sound; write an .mp4 to hear {show.audio.path.name} with the motion")
     if args.report:
         _report(show, shell, args)
     return 0
@@ -201,7 +205,7 @@ def _export_gltf(args, out: Path) -> int:
     from skin_preview.shell import shell_for
 
     from controller.gltf.export import export_gltf
-    from controller.show import load_show
+    from controller.cli.shows import load_show_for_cli as load_show
 
     for flag, value, why in (("--at", args.at, "a glTF animation spans the whole show"),
                              ("--sheet", args.sheet, "a contact sheet is a .png"),
@@ -244,7 +248,20 @@ def _write_npz(out, rig, shell, times, angles, methods) -> None:
     write_npz(out, **arrays)
 
 
-def _render(args, out, suffix, rig, shell, times, angles, methods, width, height) -> int:
+def _soundtrack(show, suffix: str, n_frames: int, fps: float):
+    """The show's sound placed on the MP4's timeline, ``(samples (N, C) float32, rate)``, or None (no `audio:`,
+    or not an MP4). The video lasts ``n_frames / fps`` s from show time 0; the sound is cut or padded with
+    silence to exactly that, through the player's own placement (`Soundtrack.render`: offset, gain, trim)."""
+    if show.audio is None or suffix != ".mp4":
+        return None
+    from controller.audio.soundtrack import load_soundtrack
+
+    track = load_soundtrack(show)
+    track.start_at(0.0, 0.0)  # device frame 0 plays show time 0, the first video frame
+    return track.render(0, round(n_frames / fps * track.rate)), track.rate
+
+
+def _render(args, out, suffix, rig, shell, times, angles, methods, width, height, sound=None) -> int:
     from kinematics import ConfigError
     from skin_preview.images import contact_sheet, write_frames, write_png
     from skin_preview.render import RenderOptions, render_frames
@@ -260,7 +277,7 @@ def _render(args, out, suffix, rig, shell, times, angles, methods, width, height
             if suffix == ".png":
                 write_png(out, contact_sheet(list(frames), times))
                 return len(times)
-            return write_frames(out, frames, args.fps)
+            return write_frames(out, frames, args.fps, audio=sound)
     except RuntimeError as exc:  # no offscreen GL: one line, and the way out
         raise ConfigError([f"preview: {exc}; or write the deformed shell with --out FILE.npz"]) from None
     finally:

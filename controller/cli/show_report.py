@@ -1,6 +1,7 @@
 """What `puppetrig check SHOW` prints: each track's keys, duration, and the peak speed and
 acceleration the show asks of each joint at the control rate, flagged where the safety layer
-will have to slow the show down."""
+will have to slow the show down; for a show with `audio:`, the sound's length, rate and channels, and where
+keys and sound do not end together."""
 
 from __future__ import annotations
 
@@ -64,8 +65,33 @@ def track_demands(show: Show) -> list[TrackDemand]:
     return out
 
 
-def show_report(show: Show):
-    """A rich renderable: the track table and one line per joint the safety layer will slow."""
+def audio_lines(show: Show, audio) -> list[str]:
+    """What `check` says of the show's sound: `audio` is its `controller.audio.decode.Audio` (None: silent)."""
+    if audio is None:
+        return []
+    a = show.audio
+    end_s = a.offset_s + audio.duration_s
+    lines = [f"audio {a.path.name}: {audio.duration_s:.2f} s, {audio.rate} Hz, {audio.channels} "
+             f"channel{'s' if audio.channels != 1 else ''}; plays at show time {a.offset_s:g} .. {end_s:.2f} s"
+             f"{f', gain {a.gain_db:g} dB' if a.gain_db else ''}"]
+    if show.duration > end_s + TIMING_SLACK_S:
+        lines.append(f"warning: keys run to {show.duration:g} s, past the end of the audio at {end_s:.2f} s: the "
+                     "motion goes on in silence")
+    if end_s > show.duration + TIMING_SLACK_S:
+        lines.append(f"warning: the audio runs to {end_s:.2f} s, past the last key at {show.duration:g} s: the show "
+                     "ends there and cuts the sound (add a key at its end, or trim the file)")
+    if a.offset_s > TIMING_SLACK_S:
+        lines.append(f"note: the audio starts at show time {a.offset_s:g} s (audio.offset_s)")
+    return lines
+
+
+#: Keys and sound that end within this of each other end together (well under a 100 Hz tick's ear).
+TIMING_SLACK_S = 0.005
+
+
+def show_report(show: Show, audio=None):
+    """A rich renderable: the track table, one line per joint the safety layer will slow, and the sound's
+    lines (`audio_lines`) when `audio` is given."""
     from rich.console import Group
     from rich.table import Table
     from rich.text import Text
@@ -90,8 +116,9 @@ def show_report(show: Show):
                          f"{d.max_accel_dps2:g}; the safety layer will ease it in")
     if not notes:
         notes.append("every track is within its joint's speed and acceleration limits: it plays as written")
+    sound = [Text(line, style="yellow" if line.startswith("warning") else "") for line in audio_lines(show, audio)]
     return Group(table, Text("keys (s: deg, then the interpolation to the next key):"), *keys,
-                 *(Text(n) for n in notes))
+                 *(Text(n) for n in notes), *sound)
 
 
 _INTERP_NAMES = {int(v): k for k, v in INTERP.items()}

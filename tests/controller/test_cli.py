@@ -79,7 +79,8 @@ def test_check_imports_nothing_heavy(target):
     assert heavy == []
     ours = {m for m in modules if m.split(".")[0] == "controller"}
     assert ours <= {"controller", "controller.cli", "controller.cli.check", "controller.cli.show_report",
-                    "controller.show", "controller.interpolate", "controller.bezier"}, sorted(ours)
+                    "controller.cli.shows", "controller.show", "controller.interpolate",
+                    "controller.bezier"}, sorted(ours)
 
 
 def test_top_level_help_lists_every_command_importing_none():
