@@ -25,6 +25,7 @@ import logging
 import math
 import signal
 import threading
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -54,6 +55,9 @@ class PlayOptions:
     lead_s: float = 0.0         # held at the present pose before the soft start (a soundtrack's device buffer)
 
 
+LATENESS_KEPT = 65_536  # ticks: 11 minutes at 100 Hz
+
+
 @dataclass
 class PlayReport:
     ticks: int = 0
@@ -66,7 +70,9 @@ class PlayReport:
     limited_ticks: int = 0         # ticks where safety changed the show's command
     fault: str | None = None       # why the backend stopped the show (on_fault: stop, a lost bus)
     faults: list[str] = field(default_factory=list)  # joints reported faulty while the show went on
-    lateness_s: list[float] = field(default_factory=list, repr=False)
+    #: The lateness of the last `LATENESS_KEPT` ticks (a benchmark's percentiles); bounded, so a show looping
+    #: all day keeps flat memory (a list of every tick grew 11 MB an hour at 100 Hz).
+    lateness_s: deque = field(default_factory=lambda: deque(maxlen=LATENESS_KEPT), repr=False)
 
     @property
     def exit_code(self) -> int:

@@ -88,6 +88,16 @@ def test_ten_minute_show_accumulates_no_drift(tmp_path):
     assert abs(times[-1] - 600.0 - report.soft_start_ticks * dt) < 0.3 * dt
 
 
+def test_the_report_keeps_bounded_memory_however_long_the_show(monkeypatch):
+    """A show looping all day: the report keeps the last LATENESS_KEPT ticks' lateness, not every tick's."""
+    import controller.player as player_module
+
+    monkeypatch.setattr(player_module, "LATENESS_KEPT", 100)
+    show = load_show(CONFIGS / "shows" / "wave.yaml")
+    report = play(show, RecordingBackend(show.rig), loops=3)
+    assert report.ticks > 1000 and len(report.lateness_s) == 100
+
+
 def test_speed_and_section(tmp_path):
     show = load_show(CONFIGS / "shows" / "wave.yaml")
     backend = RecordingBackend(show.rig)
