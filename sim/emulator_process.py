@@ -169,8 +169,7 @@ def _serve(conn, config: EmulatorConfig) -> None:
         conn.close()
         return
     try:
-        conn.send(("ready", path))
-        EmulatorServer(conn, master, bank, config).run()
+        EmulatorServer(conn, master, bank, config).run(ready=path)
     finally:
         os.close(master)
         os.close(slave)
@@ -197,11 +196,15 @@ class EmulatorServer:
         self.counters = {"bytes_in": 0, "bytes_out": 0, "replies": 0, "steps": 0, "dropped_bytes": 0,
                          "max_step_gap_s": 0.0, "late_s_total": 0.0}
 
-    def run(self) -> None:
+    def run(self, ready: str | None = None) -> None:
+        """Serve until told to stop; ``ready``: the port's path, reported on the pipe once the loop is about to
+        serve (the parent opens the port on it, so nothing it sends waits on our start-up)."""
         # select(2) sleeps to the microsecond; epoll and poll round their timeout up to a whole millisecond.
         selector = selectors.SelectSelector()
         selector.register(self.master, selectors.EVENT_READ, "bus")
         selector.register(self.conn, selectors.EVENT_READ, "control")
+        if ready is not None:
+            self.conn.send(("ready", ready))
         step_s = self.config.step_s
         last_step = time.monotonic()
         next_step = last_step + step_s

@@ -26,6 +26,9 @@ class MockBackend(DynamixelBackend):
     """
 
     name = "mock"
+    #: The emulator is a process of its own that a loaded host may not schedule for a while after it
+    #: reported ready: open's first pings wait for it this long (a real fault still ends open, later).
+    open_deadline_s = 10.0
 
     def __init__(self, rig: Rig, physics: bool = True, **bus_options):
         super().__init__(rig, port="(virtual bus not started)")

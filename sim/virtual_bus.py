@@ -18,7 +18,10 @@ port open after its owner closed it) and forking a process with threads is unsaf
 multiprocessing's "spawn" start method either: it re-runs the parent's ``__main__`` script
 in the child, so a script without an ``if __name__ == "__main__":`` guard would start
 buses without end. The child makes the pseudo-terminal itself, so the parent holds no fd of
-it, and exits when the pipe closes (`sim.emulator_process`).
+it, and exits when the pipe closes (`sim.emulator_process`). It runs in a session (and process
+group) of its own: a SIGTERM or Ctrl-C to the parent's group (``timeout``, systemd, a terminal)
+reaches only the parent, whose stop (brake, the rig's on_stop) still has servos to talk to; the
+emulator goes when the parent closes the pipe, or dies.
 
 Start one with ``with VirtualBus({1: "XM430-W350"}) as bus:`` or
 ``VirtualBus.from_rig(rig)``; close it with the ``with`` block or `close` (never
@@ -171,7 +174,7 @@ class VirtualBus:
             process = subprocess.Popen(
                 [sys.executable, "-c", f"import sim.emulator_process as m; m.child_main({child_fd})"],
                 pass_fds=(child_fd,), env=env, cwd=os.getcwd(), stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL)
+                stdout=subprocess.DEVNULL, start_new_session=True)
         except BaseException:
             parent_sock.close()
             raise

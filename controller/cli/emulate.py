@@ -14,6 +14,7 @@ import time
 from sim.virtual_bus import VirtualBus, VirtualBusError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_FAILED = 0, 2, 1
+DELAYED_REPLIES = 8  # --fault delay: how many of the servo's next replies come late
 
 
 def _add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,7 +27,8 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="answer at once instead of taking a real bus's wire time")
     parser.add_argument("--fault", action="append", default=[], metavar="KIND:ID[:VALUE]@T",
                         help="inject a fault T seconds after the start (repeatable): vanish:ID, reappear:ID, "
-                             "drop:ID[:COUNT], corrupt-crc:ID[:COUNT], heat:ID:DEG_C, "
+                             "drop:ID[:COUNT], corrupt-crc:ID[:COUNT], delay:ID:MS (its next 8 replies MS late), "
+                             "heat:ID:DEG_C, "
                              "hardware-error:ID:BITS (overload=32, overheating=4, input voltage=1, "
                              "encoder=8, electrical shock=16); e.g. --fault vanish:2@5")
     parser.set_defaults(func=cmd_emulate)
@@ -35,6 +37,7 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
 #: --fault kinds -> (VirtualBus method, whether VALUE is required, VALUE's type)
 _CLI_FAULTS = {"vanish": ("vanish", False, None), "reappear": ("reappear", False, None),
                "drop": ("drop_replies", False, int), "corrupt-crc": ("corrupt_next_crc", False, int),
+               "delay": ("delay_replies", True, float),
                "heat": ("heat", True, float), "hardware-error": ("raise_hardware_error", True, int)}
 
 
@@ -59,6 +62,8 @@ def parse_fault(text: str) -> tuple[float, str, tuple]:
         raise bad(f"{parts[0]} needs a VALUE")
     if not t_s >= 0:
         raise bad("T must be 0 or more seconds")
+    if parts[0] == "delay" and not 0 <= value <= 60_000:
+        raise bad("a delay's MS must be 0..60000")
     return t_s, method, (servo_id,) if value is None else (servo_id, value)
 
 
@@ -102,7 +107,10 @@ def cmd_emulate(args) -> int:
         while not stop.wait(min(0.25, max(0.0, faults[0][0] - (time.monotonic() - started))) if faults else 0.25):
             while faults and time.monotonic() - started >= faults[0][0]:
                 t_s, method, fault_args = faults.pop(0)
-                getattr(bus, method)(*fault_args)
+                if method == "delay_replies":  # (id, ms): a train of late replies, as a busy host or adapter gives
+                    bus.delay_replies(fault_args[1] / 1000.0, id=fault_args[0], count=DELAYED_REPLIES)
+                else:
+                    getattr(bus, method)(*fault_args)
                 print(f"t={t_s:g} s: {method} {' '.join(map(str, fault_args))}", file=sys.stderr, flush=True)
             if not bus.alive:
                 print("puppetrig emulate: the emulator process died", file=sys.stderr)

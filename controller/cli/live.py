@@ -6,6 +6,8 @@ is served on --host:--http-port (viser); the same token guards the desk and OSC.
 
 from __future__ import annotations
 
+import logging
+import shutil
 import sys
 import time
 
@@ -91,6 +93,7 @@ def cmd_live(args) -> int:
     osc = OscInput(controller, host=args.host, port=args.osc_port, token=token)
     midi_port = desk = None
     signals = StopSignals()
+    cli_log = CliLog(f"live {rig.name}").__enter__()  # to the end: closing the bus may warn too
     try:
         with signals:
             try:
@@ -110,6 +113,8 @@ def cmd_live(args) -> int:
                 print(f"live {rig.name}: desk at {desk.url}", flush=True)
             print(f"live {rig.name}: {args.backend} at {rig.control_rate_hz:g} Hz; OSC on {args.host}:{osc.port}"
                   f"{' (token required)' if token else ''}; Ctrl-C stops", flush=True)
+            if not args.quiet:
+                print(f"live {rig.name}: " + STATUS_LEGEND.format(every=STATUS_EVERY_S), flush=True)
             next_status = time.monotonic() + STATUS_EVERY_S
             while signals.signum is None and controller.running:
                 time.sleep(0.05)
@@ -122,7 +127,10 @@ def cmd_live(args) -> int:
         if midi_port is not None:
             midi_port.close()
         osc.close()
-        controller.close()
+        try:
+            controller.close()
+        finally:
+            cli_log.__exit__(None, None, None)
     if controller.fault:
         print(f"live {rig.name}: stopped: {controller.fault}", file=sys.stderr)
         return EXIT_FAULT
@@ -130,19 +138,70 @@ def cmd_live(args) -> int:
     return 0 if signals.signum is None else 128 + signals.signum
 
 
-def status_line(controller, osc=None) -> str:
-    """One line: mode, watchdog, each joint's present -> target in degrees, input counts, alarms."""
+#: Printed once before the first status line: what its fields mean.
+STATUS_LEGEND = ("status every {every:g} s: show time, mode; inputs taken / ignored (a joint held by hand, a stop) / "
+                 "rejected (not a number) / clamped (outside the joint's range); then joints as "
+                 "present>target in degrees, the furthest from their targets first")
+STATUS_WIDTH = 100  # where the terminal's width is unknown (a pipe, a log file)
+
+
+def status_line(controller, osc=None, width: int | None = None) -> str:
+    """One line that fits `width` columns (the terminal's): mode, input counts, the joints furthest from
+    their targets as present>target degrees (as many as fit, "+N" for the rest), alarms in short."""
     import numpy as np
 
     s = controller.state()
-    joints = "  ".join(f"{name} {np.degrees(s.present[j]):6.1f}>{np.degrees(s.target[j]):6.1f}"
-                       for j, name in enumerate(controller.rig.joint_names))
+    width = width or shutil.get_terminal_size((STATUS_WIDTH, 24)).columns
     mode = s.mode + (" hold(watchdog)" if s.watchdog and s.mode == "live" else "")
-    line = f"t={s.t_s:7.1f}s {mode:<20} {joints}  in {s.inputs} ignored {s.ignored}"
-    if osc is not None:
-        line += f" osc refused {osc.counts['refused']} bad {osc.counts['bad']}"
+    head = f"t={s.t_s:.1f}s {mode} in {s.inputs}/{s.ignored}/{s.rejected}/{s.clamped}"
+    if osc is not None and (osc.counts["refused"] or osc.counts["bad"]):
+        head += f" osc refused {osc.counts['refused']} bad {osc.counts['bad']}"
     if s.late_ticks:
-        line += f" late {s.late_ticks}"
+        head += f" late {s.late_ticks}"
+    tail = ""
     if s.alarms:
-        line += "  ALARM " + "; ".join(f"{k}: {v}" for k, v in s.alarms.items())
-    return line
+        first, text = next(iter(s.alarms.items()))
+        tail = f" ALARM {len(s.alarms)}: {first}: {text}"
+    names = controller.rig.joint_names
+    present, target = np.degrees(s.present), np.degrees(s.target)
+    order = np.argsort(-np.abs(present - target), kind="stable")
+    room = width - len(head) - len(" |") - min(len(tail), 40)  # an alarm keeps 40 columns
+    parts: list[str] = []
+    for rank, j in enumerate(order):
+        part = f" {names[j]} {present[j]:.1f}>{target[j]:.1f}"
+        more = f" +{len(order) - rank - 1}" if rank < len(order) - 1 else ""
+        if sum(map(len, parts)) + len(part) + len(more) > room:
+            parts.append(f" +{len(order) - rank}")
+            break
+        parts.append(part)
+    line = head + " |" + "".join(parts) if parts else head
+    line += tail
+    return line if len(line) <= width else line[:width - 1] + "…"
+
+
+class CliLog(logging.Handler):
+    """The library's warnings as the command's own lines on stderr ("live arm3: ..."), not Python's
+    "WARNING:controller.live.tally:..." form; installed on the ``controller`` and ``sim`` loggers for a run."""
+
+    def __init__(self, prefix: str, loggers=("controller", "sim")):
+        super().__init__(logging.WARNING)
+        self.prefix, self._loggers, self._saved = prefix, [logging.getLogger(n) for n in loggers], []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            print(f"{self.prefix}: {record.getMessage()}", file=sys.stderr, flush=True)
+        except Exception:
+            self.handleError(record)
+
+    def __enter__(self) -> CliLog:
+        for logger in self._loggers:
+            self._saved.append((logger, logger.propagate))
+            logger.addHandler(self)
+            logger.propagate = False
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for logger, propagate in self._saved:
+            logger.removeHandler(self)
+            logger.propagate = propagate
+        self._saved.clear()

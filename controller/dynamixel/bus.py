@@ -13,9 +13,15 @@ and the Bus Watchdog (the servo stops by itself when the host goes silent); read
 (the player's soft start starts there), set the goals to it, then torque on.
 
 Each tick: one GroupSyncWrite of all goal positions; one read of all present positions (Fast Sync
-Read, falling back to Sync Read for good after `FAST_READ_FAILURES` failures); and one more item per
-tick in rotation (present velocity, current / load, input voltage, temperature, hardware error
-status) so no tick pays for all of them.
+Read, falling back to Sync Read for good after `FAST_READ_FAILURES` failures); and one more read per
+tick in rotation (`SLOW_READS`: present current / load with velocity, input voltage with temperature,
+hardware error status) so no tick pays for all of them.
+
+Every reply is checked against its request (`controller.dynamixel.port.PacketHandler`: the asked ID,
+a status, the parameters asked for, the CRC), and the tick's reads are each of a length no other has
+(positions 4 bytes, the slow runs 6, 3 and 1): a reply that comes late, after its request timed out,
+is taken neither for another servo's nor for another register's; it is a bad reply, or the same
+register's value a moment older. Stale bytes are dropped before every request (``clearPort``).
 
 Faults, by kind (`controller.dynamixel.errors`, all BackendErrors): the port or adapter gone is
 `ConnectionLost`, raised at once and naming the port; no reply (`ServoSilent`) or a malformed one
@@ -36,6 +42,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,12 +66,16 @@ FAST_READ_FAILURES = 3       # consecutive Fast Sync Read failures before using 
 LOST_AFTER_TICKS = 5         # a servo silent this many ticks in a row is lost
 WATCHDOG_MS = 100            # the servo stops by itself this long after the host's last packet
 PROFILE_MARGIN = 1.25        # servo-side profile limits, as a multiple of the rig's
+OPEN_DEADLINE_S = 1.0        # open waits this long for a servo's first answer (a bus still starting up)
 #: What another try within the tick may cure: line noise, a late servo.
 RETRIED = (ServoSilent, BadReply)
 
-#: Items read one per tick in rotation: (item, bytes).
-SLOW_ITEMS = (Item.PRESENT_VELOCITY, Item.PRESENT_CURRENT, Item.PRESENT_INPUT_VOLTAGE,
-              Item.PRESENT_TEMPERATURE, Item.HARDWARE_ERROR_STATUS)
+#: Runs of adjacent items, one run read per tick in rotation; each run's length (6, 3, 1 bytes) is
+#: unlike every other read of the tick (Present Position's 4), so a late reply to one never fits another.
+SLOW_READS = ((Item.PRESENT_CURRENT, Item.PRESENT_VELOCITY),            # 126..131
+              (Item.PRESENT_INPUT_VOLTAGE, Item.PRESENT_TEMPERATURE),   # 144..146
+              (Item.HARDWARE_ERROR_STATUS,))                            # 70
+SLOW_ITEMS = tuple(item for run in SLOW_READS for item in run)
 
 
 @dataclass
@@ -84,6 +95,8 @@ class DynamixelBackend(PerJointTorque, Backend):
     #: False: the tick's transactions go through dynamixel-sdk's own group classes and parser, as they
     #: did before the fast path; the tests' reference for it, and a way round it should a bus need one.
     fast_path = True
+    #: Open pings each servo at least `TRIES` times, and a silent one again until this long after open began.
+    open_deadline_s = OPEN_DEADLINE_S
 
     def __init__(self, rig: Rig, port: str | None = None, baudrate: int | None = None):
         super().__init__(rig)
@@ -100,12 +113,13 @@ class DynamixelBackend(PerJointTorque, Backend):
         self._any_silent = False  # a joint's silent_ticks is above 0
         self._all_answered = np.ones(rig.n_joints, dtype=bool)  # read-only: the mask when every servo answered
         self._all_answered.setflags(write=False)
-        self._registers: dict[Item, tables.Register] = {}
+        self._registers: dict[Item | tuple[Item, ...], tables.Register] = {}
         self._slow_index = 0
         self._present_ticks = np.zeros(rig.n_joints)
         self._slow: dict[Item, np.ndarray] = {}
         self._torque = np.zeros(rig.n_joints, dtype=bool)
         self._goal_lo = self._goal_hi = None  # the Min/Max Position Limits written at open, ticks (J,)
+        self._open_deadline = 0.0  # monotonic s: while open runs, silent servos are asked again until then
 
     # --- open ----------------------------------------------------------------------------
     def open(self) -> None:
@@ -116,9 +130,15 @@ class DynamixelBackend(PerJointTorque, Backend):
             log.warning("%s: USB latency timer is %g ms; every read waits for it (up to %g ms a tick). "
                         "Set it to 1 ms: echo 1 | sudo tee /sys/bus/usb-serial/devices/%s/latency_timer",
                         self.port_path, latency, 2 * latency, Path(os.path.realpath(self.port_path)).name)
-        self._check_servos()
-        self._present_ticks = self._read_positions(strict=True)
-        self._configure(self._present_ticks)
+        # A bus that starts slowly (servos still booting after power-on, an emulator not yet scheduled on a
+        # busy host) answers within `open_deadline_s`: until then open asks again rather than give up.
+        self._open_deadline = time.monotonic() + self.open_deadline_s
+        try:
+            self._check_servos()
+            self._present_ticks = self._first_positions()
+            self._configure(self._present_ticks)
+        finally:
+            self._open_deadline = 0.0
         self._sync_write(Item.GOAL_POSITION, np.rint(self._present_ticks).astype(int))
         self._sync_write(Item.TORQUE_ENABLE, [1] * len(self.ids))
         self._torque[:] = True
@@ -126,11 +146,13 @@ class DynamixelBackend(PerJointTorque, Backend):
     def _check_servos(self) -> None:
         problems = []
         for j, joint in enumerate(self.rig.joints):
-            for attempt in range(TRIES):
+            attempt = 0
+            while True:
                 # The ping's ERR byte is not looked at: its alert bit is Hardware Error Status, read in rotation.
                 model_number, comm, _ = self.port.transaction(self.packets.ping, self.port, joint.servo.id)
                 kind = self._failure(comm)
-                if kind is None:
+                attempt += 1
+                if kind is None or not self._try_again(attempt):
                     break
             if kind is not None:  # silent, or garbled, every time
                 problems.append(f"joint {joint.name}: servo {joint.servo.id} does not answer on {self.port_path} "
@@ -146,6 +168,19 @@ class DynamixelBackend(PerJointTorque, Backend):
                                 f"the rig says {joint.servo.model.name} ({expected})")
         if problems:
             raise BackendError("; ".join(problems))
+
+    def _try_again(self, attempts: int) -> bool:
+        """Another try after `attempts` failed ones: up to `TRIES`, and while open is within its deadline."""
+        return attempts < TRIES or time.monotonic() < self._open_deadline
+
+    def _first_positions(self) -> np.ndarray:
+        """Every servo's present position at open (the soft start's start), asked again until the deadline."""
+        while True:
+            try:
+                return self._read_positions(strict=True)
+            except ServoSilent:
+                if time.monotonic() >= self._open_deadline:
+                    raise
 
     def _configure(self, present_ticks: np.ndarray) -> None:
         """Torque off, then the EEPROM items (writable only without torque), then profiles and watchdog.
@@ -252,18 +287,28 @@ class DynamixelBackend(PerJointTorque, Backend):
             raise kind(message)
 
     def _read_slow_item(self) -> None:
-        item = SLOW_ITEMS[self._slow_index % len(SLOW_ITEMS)]
+        run = SLOW_READS[self._slow_index % len(SLOW_READS)]
         self._slow_index += 1
-        values, ok = self._read_item(item, fast=False)
+        if len(run) == 1:
+            values, ok = self._read_item(run[0], fast=False)
+            parts = {run[0]: values}
+        else:
+            first, reg = self._register(run[0]), self._run_register(run)
+            rows, ok = self._group_io.read(run, reg, fast=False)
+            parts = {item: _field(rows, self._register(item), self._register(item).address - first.address)
+                     for item in run}
         ok = self._all_answered if ok is None else ok
-        previous = self._slow.get(item, np.full(len(self.ids), np.nan))
-        self._slow[item] = np.where(ok, values, previous)
-        if item == Item.HARDWARE_ERROR_STATUS:
+        for item, values in parts.items():
+            previous = self._slow.get(item, np.full(len(self.ids), np.nan))
+            self._slow[item] = np.where(ok, values, previous)
+        values = parts.get(Item.HARDWARE_ERROR_STATUS)
+        if values is not None:
             for j in np.flatnonzero(ok & (values != 0)):
                 if not self.joints[j].fault:
                     self._fault(j, f"hardware error {describe_hardware_error(int(values[j]))}; "
                                    f"`puppetrig reboot RIG --joint {self.joints[j].name}` clears it")
-        elif item == Item.PRESENT_TEMPERATURE:
+        values = parts.get(Item.PRESENT_TEMPERATURE)
+        if values is not None:
             for j in np.flatnonzero(ok & (values > self.rig.max_temperature_c)):
                 if not self.joints[j].fault:
                     self._fault(j, f"servo {self.joints[j].id} at {values[j]:.0f} C, over the rig's "
@@ -288,6 +333,16 @@ class DynamixelBackend(PerJointTorque, Backend):
             raise BadReply(f"{len(data)} bytes of {item}, not {reg.size_bytes}")
         return float(int.from_bytes(bytes(data), "little", signed=reg.signed))
 
+    def _read_one_retried(self, j: int, item: Item, what: str, consequence: str) -> float:
+        """`_read_one`, tried `TRIES` times (noise, a late reply, a refused garbled request)."""
+        for attempt in range(TRIES):
+            try:
+                return self._read_one(j, item)
+            except (*RETRIED, ServoFault) as exc:
+                failure = exc
+        raise type(failure)(f"joint {self.rig.joints[j].name}: servo {self.ids[j]} did not report its "
+                            f"{what} after {TRIES} tries ({failure}); {consequence}") from None
+
     # --- the end --------------------------------------------------------------------------
     def hold(self) -> None:
         if self.port is None:
@@ -310,17 +365,17 @@ class DynamixelBackend(PerJointTorque, Backend):
         mask = joint_mask(joints, self.rig.n_joints)
         for j in np.flatnonzero(mask):
             if on:  # read now: the hand may have moved it since the last tick
-                try:
-                    present = self._read_one(j, Item.PRESENT_POSITION)
-                except (*RETRIED, ServoFault) as exc:
-                    raise type(exc)(f"joint {self.rig.joints[j].name}: servo {self.ids[j]} did not report its "
-                                    f"position ({exc}); torque stays off") from None
+                present = self._read_one_retried(j, Item.PRESENT_POSITION, "position", "torque stays off")
                 self._present_ticks[j] = present
                 self._write(j, Item.GOAL_POSITION, int(np.rint(present)))
             self._write(j, Item.TORQUE_ENABLE, int(bool(on)))
             self._torque[j] = bool(on)
 
     def close(self) -> None:
+        if self.packets.bad_replies:  # told once, at the end: each was retried within its tick
+            log.warning("%s: %d replies did not fit their request (late, or of another shape) and were retried; "
+                        "none was taken as a value", self.port_path, self.packets.bad_replies)
+            self.packets.bad_replies = 0
         if self.port is not None:
             try:
                 self.port.closePort()
@@ -355,14 +410,18 @@ class DynamixelBackend(PerJointTorque, Backend):
         servo = self.rig.joints[joint].servo
         reg = CONTROL_TABLES[servo.model.name][item]
         data = int(value).to_bytes(reg.size_bytes, "little", signed=reg.signed)
-        for attempt in range(TRIES):
+        attempt = 0
+        while True:
             comm, error = self.port.transaction(self.packets.writeTxRx, self.port, servo.id, reg.address,
                                                 reg.size_bytes, list(data))
             kind = self._failure(comm, error)
+            attempt += 1
             if kind is None:
                 return
+            if not self._try_again(attempt) or (kind is ServoFault and attempt >= TRIES):  # waiting cures no refusal
+                break
         raise kind(f"joint {self.rig.joints[joint].name}: servo {servo.id} refused {item} = {value} "
-                   f"after {TRIES} tries ({self._describe(comm, error)}); check its wiring and power")
+                   f"after {attempt} tries ({self._describe(comm, error)}); check its wiring and power")
 
     def _sync_write(self, item: Item, values) -> None:
         send = self._group_io.sync_write(item, self._register(item), values)
@@ -370,6 +429,18 @@ class DynamixelBackend(PerJointTorque, Backend):
             if send() == sdk.COMM_SUCCESS:
                 return
         raise ConnectionLost(f"sync write of {item} failed {TRIES} times on {self.port_path}; the bus is down?")
+
+    def _run_register(self, run: tuple[Item, ...]) -> tables.Register:
+        """One register spanning a run of adjacent items (read at once), laid out once."""
+        reg = self._registers.get(run)
+        if reg is None:
+            regs = [self._register(item) for item in run]
+            for a, b in zip(regs, regs[1:]):
+                if a.address + a.size_bytes != b.address:
+                    raise ValueError(f"{run} are not adjacent in the control table")
+            size = regs[-1].address + regs[-1].size_bytes - regs[0].address
+            reg = self._registers[run] = tables.Register(regs[0].address, size, "R", "RAM")
+        return reg
 
     def _register(self, item: Item) -> tables.Register:
         """The item's register; every supported model keeps the tick-loop items at one address.
@@ -382,3 +453,9 @@ class DynamixelBackend(PerJointTorque, Backend):
             reg = self._registers[item] = table[Item.PRESENT_LOAD if item == Item.PRESENT_CURRENT
                                                 and item not in table else item]
         return reg
+
+
+def _field(rows: np.ndarray, reg: tables.Register, offset: int) -> np.ndarray:
+    """One item's values (J,) float from a run's bytes (J, size) uint8, the item `offset` bytes in."""
+    part = np.ascontiguousarray(rows[:, offset:offset + reg.size_bytes])
+    return part.view(f"<{'i' if reg.signed else 'u'}{reg.size_bytes}")[:, 0].astype(float)

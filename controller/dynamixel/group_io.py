@@ -2,9 +2,10 @@
 
 Data form: `GroupIO(port, packets, ids, fast_path)` for the servos `ids` (rig joint order) on an open
 `controller.dynamixel.port.QuietPort`. `sync_write(item, reg, values)` is one try of a Sync Write of
-values (J,) ints, as a function returning the SDK's result (the caller retries it); `read(item, reg,
+values (J,) ints, as a function returning the SDK's result (the caller retries it); `read(key, reg,
 fast)` reads one register from every servo: values (J,) float and a (J,) bool mask of the servos that
-answered, the mask None when all of them did in one read. Every transaction runs through
+answered, the mask None when all of them did in one read. A register of another length than 1, 2 or
+4 bytes is a run of adjacent items read at once: its values are the bytes, (J, size) uint8. Every transaction runs through
 `QuietPort.transaction` (a failing port is `ConnectionLost`); which servo is silent the caller asks.
 
 dynamixel-sdk traps this module defends against (4.1.0):
@@ -98,8 +99,10 @@ class GroupIO:
         return packer if packer.size <= sdk.TXPACKET_MAX_LEN else None
 
     # --- (Fast) Sync Read ---------------------------------------------------------------------
-    def read(self, item: Item, reg: tables.Register, fast: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        """Values (J,) and a mask (J,) of the servos that answered; None: all of them, in one read."""
+    def read(self, item: Item | tuple[Item, ...], reg: tables.Register, fast: bool
+             ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Values (J,) (a run's: (J, size) bytes) and a mask (J,) of the servos that answered; None: all of
+        them, in one read. `item` keys the read's laid-out packets: an Item, or a run's items."""
         group = self._group(item, reg)
         # A read that fails before the SDK's rxPacket runs (a write error) would leave the last read's
         # data available: not this tick's.
@@ -127,16 +130,24 @@ class GroupIO:
     def _sdk_values(self, group: sdk.GroupSyncRead, reg: tables.Register, fast: bool, result
                     ) -> tuple[np.ndarray, np.ndarray | None]:
         """`read`'s answer from what the SDK's group read left in `group`."""
+        run = reg.size_bytes not in (1, 2, 4)  # a run of items: their bytes, as they came
         if fast and result == sdk.COMM_SUCCESS:  # every servo's block came: decode them at once
             raw = b"".join(bytes(group.data_dict[servo_id]) for servo_id in self.ids)
             if len(raw) == len(self.ids) * reg.size_bytes:
+                if run:
+                    return np.frombuffer(raw, dtype=np.uint8).reshape(len(self.ids), -1), None
                 kind = f"<{'i' if reg.signed else 'u'}{reg.size_bytes}"
                 return np.frombuffer(raw, dtype=kind).astype(float), None
-        values = np.zeros(len(self.ids))
+        values = np.zeros((len(self.ids), reg.size_bytes), dtype=np.uint8) if run else np.zeros(len(self.ids))
         ok = np.zeros(len(self.ids), dtype=bool)
         for j, servo_id in enumerate(self.ids):
             # A failed fast read leaves no trustworthy data; a failed plain one none available (last_result).
             if not group.isAvailable(servo_id, reg.address, reg.size_bytes) or (fast and result != sdk.COMM_SUCCESS):
+                continue
+            if run:
+                data = bytes(group.data_dict[servo_id])
+                if len(data) == reg.size_bytes:
+                    values[j], ok[j] = np.frombuffer(data, dtype=np.uint8), True
                 continue
             try:  # the SDK keeps a short reply's data as it came: getData then indexes past its end
                 raw = int(group.getData(servo_id, reg.address, reg.size_bytes))
@@ -189,10 +200,17 @@ class GroupIO:
         self.port.setPacketTimeout(plan.timeout_bytes)  # as syncReadTx: from the end of the write
         raw = self.port.read_packets(plan.reply.size, plan.reply.heads)
         try:
-            return np.array(plan.reply.unpack(raw)[1], dtype=float)  # ERR bytes ignored, as the SDK does
+            return _values(plan.reply.unpack(raw)[1])  # ERR bytes ignored, as the SDK does
         except protocol.ProtocolError:  # not the whole, right reply: the SDK's parser judges it
             self.port.unread(raw)
         if plan.fast:
             self._forget(group)
             return self._fast_sync_read(group.fastSyncReadRxPacket)
         return group.rxPacket()
+
+
+def _values(values: tuple) -> np.ndarray:
+    """A reply layout's values as `GroupIO.read` gives them: (J,) float, or a run's bytes (J, size) uint8."""
+    if values and isinstance(values[0], bytes):
+        return np.frombuffer(b"".join(values), dtype=np.uint8).reshape(len(values), -1)
+    return np.array(values, dtype=float)

@@ -54,15 +54,88 @@ def latency_timer_ms(port_path: str) -> float | None:
         return None
 
 
+_STATUS_OVERHEAD = 11  # header (4), ID, LEN (2), INST, ERR, CRC (2): a status packet without parameters
+_PING_PARAMS = 3  # model number (2), firmware version
+
+
 class PacketHandler(sdk.Protocol2PacketHandler):
-    """Protocol2PacketHandler with `protocol.crc16` (two bytes a step) and without the stuffing pass
-    whose result its txPacket discards (so the packets it sends are the same)."""
+    """Protocol2PacketHandler with `protocol.crc16` (two bytes a step), without the stuffing pass whose
+    result its txPacket discards (so the packets it sends are the same), and with every reply checked
+    against its request.
+
+    The SDK takes any status packet from the asked ID for the answer, whatever its length: a late
+    reply to an earlier request (a Present Position's 4 bytes while a 1-byte Temperature is asked)
+    then gives the wrong register's bytes as the value. Here a status from the asked servo must carry
+    the parameters the request asks for (a Read's length, a Ping's 3, none for a Write), or be a
+    refusal (an error number and no data): one that does not fit is skipped and counted in
+    `bad_replies`, the right one may still follow within the packet timeout, and a transaction that
+    saw only misfits ends as ``COMM_RX_CORRUPT`` (a `BadReply`, retried), never as a value.
+    """
+
+    bad_replies = 0  # status packets skipped because they did not fit their request
 
     def updateCRC(self, crc_accum, data_blk_ptr, data_blk_size):  # noqa: N802 (SDK name)
         return protocol.crc16(bytes(data_blk_ptr[:data_blk_size]), crc_accum)
 
     def addStuffing(self, packet):  # noqa: N802
         return packet
+
+    def txRxPacket(self, port, txpacket):  # noqa: N802 (SDK name): the reply checked (ping, read, write)
+        result = self.txPacket(port, txpacket)
+        if result != sdk.COMM_SUCCESS:
+            return None, result, 0
+        instruction, servo_id = txpacket[sdk.PKT_INSTRUCTION], txpacket[sdk.PKT_ID]
+        if instruction in (sdk.INST_BULK_READ, sdk.INST_SYNC_READ):
+            result = sdk.COMM_NOT_AVAILABLE
+        if servo_id == sdk.BROADCAST_ID or instruction == sdk.INST_ACTION:
+            port.is_using = False
+            return None, result, 0
+        if instruction == sdk.INST_READ:
+            params = sdk.DXL_MAKEWORD(txpacket[sdk.PKT_PARAMETER0 + 2], txpacket[sdk.PKT_PARAMETER0 + 3])
+            port.setPacketTimeout(params + _STATUS_OVERHEAD)
+        else:
+            params = _PING_PARAMS if instruction == sdk.INST_PING else 0
+            port.setPacketTimeout(_STATUS_OVERHEAD)
+        return self._status(port, servo_id, params)
+
+    def readRx(self, port, dxl_id, length):  # noqa: N802 (SDK name): one servo's reply, checked
+        rxpacket, result, error = self._status(port, dxl_id, length)
+        data = list(rxpacket[sdk.PKT_PARAMETER0 + 1:sdk.PKT_PARAMETER0 + 1 + length]) if result == sdk.COMM_SUCCESS else []
+        return data, result, error
+
+    def fastSyncReadRx(self, port, dxl_id, length):  # noqa: N802 (SDK name): a Fast Sync Read's reply, checked
+        rxpacket, result = self.rxPacket(port, True)
+        if result != sdk.COMM_SUCCESS:
+            return [], result, 0
+        # LEN: INST, then ERR ID DATA CRC per servo (`length` bytes in all, the last CRC the packet's)
+        if rxpacket[sdk.PKT_ID] != dxl_id or self._length_field(rxpacket) != length + 1:
+            self.bad_replies += 1
+            return [], sdk.COMM_RX_CORRUPT, 0
+        return list(rxpacket[sdk.PKT_PARAMETER0:sdk.PKT_PARAMETER0 + length]), result, rxpacket[sdk.PKT_ERROR]
+
+    def _status(self, port, servo_id: int, params: int):
+        """(packet, result, error) of the first status from `servo_id` carrying `params` parameters (or a
+        refusal); another servo's is skipped as the SDK skips it, a misfit is skipped and counted."""
+        misfit = False
+        while True:
+            rxpacket, result = self.rxPacket(port, False)
+            if result != sdk.COMM_SUCCESS:
+                break
+            if rxpacket[sdk.PKT_ID] != servo_id:
+                continue
+            carried = len(rxpacket) - _STATUS_OVERHEAD  # unstuffed parameters
+            error = rxpacket[sdk.PKT_ERROR]
+            if carried == params or (carried == 0 and error & protocol.ERROR_NUMBER_MASK):
+                return rxpacket, result, error
+            misfit = True
+            self.bad_replies += 1
+        if misfit and result == sdk.COMM_RX_TIMEOUT:
+            result = sdk.COMM_RX_CORRUPT  # a reply came, but not one to this request
+        return None, result, 0
+
+    @staticmethod
+    def _length_field(rxpacket) -> int:
+        return sdk.DXL_MAKEWORD(rxpacket[sdk.PKT_LENGTH_L], rxpacket[sdk.PKT_LENGTH_H])
 
 
 class QuietPort(sdk.PortHandler):

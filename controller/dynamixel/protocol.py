@@ -679,10 +679,13 @@ def decode_fast_bulk_read_status(packet: StatusPacket | bytes, data_lengths: Seq
 _VALUE_FORMATS = {(1, False): "B", (1, True): "b", (2, False): "H", (2, True): "h", (4, False): "I", (4, True): "i"}
 
 
-def _value_format(length: int, signed: bool) -> str:
+def _value_format(length: int, signed: bool, raw_ok: bool = False) -> str:
+    """The struct code of a `length`-byte value; with `raw_ok`, other lengths are bytes (a run of items)."""
     try:
         return _VALUE_FORMATS[length, bool(signed)]
     except KeyError:
+        if raw_ok and 0 < length <= MAX_LENGTH_FIELD:
+            return f"{length}s"
         raise ValueError(f"a fixed-layout packet carries 1, 2 or 4-byte values, not {length}") from None
 
 
@@ -727,12 +730,13 @@ class FastSyncReadStatus:
     ``size`` bytes starting with ``head`` (header, ID 0xFE, LEN, INST 0x55); then per servo, in ids
     order, ERR, ID, ``length`` data bytes and a running CRC, the last one the packet's CRC (see
     `encode_fast_read_status_blocks`). ``unpack(raw)`` checks and cuts such a packet in one struct call.
+    Values of 1, 2 or 4 bytes are ints; of another length (a run of items), bytes.
     """
 
     def __init__(self, length: int, ids: Sequence[int], signed: bool = False):
         ids = list(ids)
         _check_ids(ids)
-        fmt = _value_format(length, signed)
+        fmt = _value_format(length, signed, raw_ok=True)
         packet_length = 1 + len(ids) * (length + 4)  # INST, then (ERR ID DATA CRC) per servo
         if packet_length > MAX_LENGTH_FIELD:
             raise ValueError(f"fast sync read status too long: LEN {packet_length} > {MAX_LENGTH_FIELD}")
@@ -769,13 +773,14 @@ class SyncReadStatuses:
 
     ``size`` bytes in all; ``heads`` : (offset, first 8 bytes: header, ID, LEN, INST) of each packet.
     A packet that needed byte stuffing is longer, so not of this train. ``unpack(raw)`` checks and
-    cuts a train in one struct call and a CRC a packet.
+    cuts a train in one struct call and a CRC a packet. Values of 1, 2 or 4 bytes are ints; of another
+    length (a run of items), bytes.
     """
 
     def __init__(self, length: int, ids: Sequence[int], signed: bool = False):
         ids = list(ids)
         _check_ids(ids)
-        fmt = _value_format(length, signed)
+        fmt = _value_format(length, signed, raw_ok=True)
         self.ids = tuple(ids)
         self._packet = _PREFIX_LEN + MIN_STATUS_LENGTH + length
         self.size = self._packet * len(ids)

@@ -7,9 +7,9 @@ One `LiveController` owns one `controller.stream.CommandStream`: every tick, the
 its limiter (range, speed, acceleration) before `backend.write_goals`, whatever input set them. Rules, in
 one place:
 
-- ``set_joint(name, deg)``: that joint's target; clamped into the joint's range; NaN/inf ignored
-  (counted in ``rejected``). It cancels a pose move in progress (the other joints keep the point
-  the move had reached).
+- ``set_joint(name, deg)``: that joint's target; clamped into the joint's range (counted in ``clamped``),
+  NaN/inf ignored (``rejected``), both per joint and reason in `tally` (`controller.live.tally`). It
+  cancels a pose move in progress (the other joints keep the point the move had reached).
 - ``set_pose(name | {joint: deg} | (J,) rad)``: a move to the pose along `safety.soft_start`
   (synchronized minimum jerk at `soft_start_fraction` of the limits) from the present command;
   joints the pose leaves alone (NaN, as in `Show.poses`) keep their targets.
@@ -52,6 +52,7 @@ import numpy as np
 from controller.backend import Backend, BackendError
 from controller.clock import Clock, MonotonicClock
 from controller.live.state import LiveState
+from controller.live.tally import NOT_A_NUMBER, OUT_OF_RANGE, InputTally, joint_radians, pose_angles
 from controller.safety import limits_of
 from controller.stream import CommandStream
 
@@ -100,7 +101,8 @@ class LiveController:
         self._watchdog = False
         self._alarms: dict[str, str] = {}
         self._last_input_t = 0.0
-        self._counts = {"ticks": 0, "late_ticks": 0, "skipped_ticks": 0, "inputs": 0, "ignored": 0, "rejected": 0}
+        self._counts = {"ticks": 0, "late_ticks": 0, "skipped_ticks": 0, "inputs": 0, "ignored": 0}
+        self.tally = InputTally()
         self.fault: str | None = None
 
     # --- lifecycle -------------------------------------------------------------------
@@ -169,33 +171,32 @@ class LiveController:
     def set_joint(self, name: str, deg: float) -> bool:
         """Target of joint `name` in degrees (clamped into its range). False when ignored or rejected."""
         j = self.joint_index(name)
-        try:
-            rad = math.radians(float(deg))
-        except (TypeError, ValueError):
-            rad = math.nan
+        lo, hi = self.limits.lower[j], self.limits.upper[j]
+        rad, why = joint_radians(deg, lo, hi)
+        if why == NOT_A_NUMBER:
+            self.tally.note(name, why, f"input {deg!r} is not a number: ignored")
+            return False
         with self._lock:
-            if not math.isfinite(rad):
-                self._counts["rejected"] += 1
-                return False
             if self._limp[j]:  # the hand has it
                 self._counts["ignored"] += 1
                 return False
             if not self._accept():
                 return False
-            if self._profile is not None:  # a slider takes over from a pose move where it has got to
-                self._profile = None
-            self._pending_pose = None
-            self._pending_show = None
-            self._targets[j] = min(max(rad, self.limits.lower[j]), self.limits.upper[j])
-            return True
+            self._profile = None  # a slider takes over from a pose move where it has got to
+            self._pending_pose = self._pending_show = None
+            self._targets[j] = rad
+        if why is not None:
+            self.tally.note(name, why, f"input {float(deg):g}° clamped to {math.degrees(rad):g}° "
+                                       f"(range {math.degrees(lo):g}..{math.degrees(hi):g}°)")
+        return True
 
     def set_pose(self, pose) -> bool:
         """Move to a pose via the soft start: a name in `poses`, a {joint: deg} mapping, or (J,) rad (NaN: leave)."""
-        goal = self._pose_angles(pose)
+        goal = pose_angles(pose, self.poses, self.rig.n_joints, self.joint_index)
+        if np.isinf(goal).any():
+            self.tally.note("pose", NOT_A_NUMBER, "a pose with an infinite angle: ignored")
+            return False
         with self._lock:
-            if np.isinf(goal).any():
-                self._counts["rejected"] += 1
-                return False
             if not self._accept():
                 return False
             self._pending_pose = goal
@@ -220,22 +221,6 @@ class LiveController:
             self._pending_show, self._show_name = frames, show.name
             self._pending_pose = None
             return True
-
-    def _pose_angles(self, pose) -> np.ndarray:
-        n = self.rig.n_joints
-        if isinstance(pose, str):
-            if pose not in self.poses:
-                raise KeyError(f"no pose {pose!r} (poses: {', '.join(self.poses) or 'none; give --show'})")
-            return np.array(self.poses[pose], dtype=float)
-        if isinstance(pose, Mapping):
-            goal = np.full(n, np.nan)
-            for name, deg in pose.items():
-                goal[self.joint_index(name)] = math.radians(float(deg))
-            return goal
-        goal = np.array(pose, dtype=float)
-        if goal.shape != (n,):
-            raise ValueError(f"a pose of angles must have shape ({n},) radians, got {goal.shape}")
-        return goal
 
     def run_paused(self, action, adopt=None, stop_if=None):
         """Pause the loop, run ``action(backend)`` with the backend to itself, restart the loop; its result.
@@ -398,7 +383,12 @@ class LiveController:
                              self._pending_pose is not None or self._pending_show is not None,
                              limp=self._limp.copy(), temperature_c=None if self._temperature is None
                              else self._temperature.copy(), playing=self._profile_what if self._profile is not None
-                             else "", recording=self._take is not None, fault=self.fault, **self._counts)
+                             else "", recording=self._take is not None, fault=self.fault, **self._counts,
+                             **self._tally_fields())
+
+    def _tally_fields(self) -> dict:  # inputs rejected / clamped, from `tally`
+        return {"rejected": self.tally.total(NOT_A_NUMBER), "clamped": self.tally.total(OUT_OF_RANGE),
+                "input_problems": self.tally.by_joint()}
 
     # --- the loop ---------------------------------------------------------------------
     def _next_target(self, now: float) -> np.ndarray:

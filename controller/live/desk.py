@@ -16,9 +16,10 @@ acceleration limits, the soft start, the watchdog; see `controller.live.controll
 - calibrate: one joint by hand, then its slow dry run (`controller.live.desk_calibrate`).
 
 Threads: viser calls the callbacks on its own threads; `_refresh` runs in a thread of its own at
-`REFRESH_HZ`, reading `controller.state()` and pushing what changed. A slider value set by the desk
-(following a pose move) comes back as an update with no client, which is ignored, so only the
-puppeteer's hand moves a target. An open page is an attached input (`LiveController.attach_input`):
+`REFRESH_HZ`, reading `controller.state()` and pushing what changed. The sliders take a move's value
+on viser's event loop as it arrives and the desk's own slider updates never undo a move in flight
+(`controller.live.desk_sliders`); a slider value set by the desk comes back as an update with no
+client, which is ignored, so only the puppeteer's hand moves a target. An open page is an attached input (`LiveController.attach_input`):
 a slider let go at its target is still reached, however long the joint takes and however busy the
 machine; the silence watchdog is for inputs that can fall silent. When the last page closes the
 puppet holds at once.
@@ -37,12 +38,13 @@ from pathlib import Path
 import numpy as np
 
 from controller.live.desk_calibrate import CalibratePanel
+from controller.live.desk_sliders import SliderPanel
+from controller.live.tally import problems_summary
 
 log = logging.getLogger(__name__)
 
 REFRESH_HZ = 20.0
 PRESENT_EVERY_S = 0.1    # the present-angle readouts
-SLIDER_QUIET_S = 0.5     # a slider the puppeteer moved this recently is not moved by the desk
 SHELL_MOVE_RAD = 1e-4    # re-skin the shell when some joint moved more than this
 WARM_MARGIN_C = 10.0    # a servo this close to the rig's max temperature is shown as warm
 FOLD_ABOVE_JOINTS = 12  # rigs with more joints show their branch folders folded
@@ -78,7 +80,7 @@ def joint_branches(rig) -> dict[str, list[int]]:
     return groups
 
 
-class Desk(CalibratePanel):
+class Desk(CalibratePanel, SliderPanel):
     """The desk page of one live controller, served on host:port (0: any free port).
 
     controller : an opened `LiveController`.
@@ -97,15 +99,14 @@ class Desk(CalibratePanel):
         self.server = None
         self._thread: threading.Thread | None = None
         self._halt = threading.Event()
-        self._sliders: dict[int, object] = {}
         self._present: dict[int, object] = {}
         self._torque: dict[int, object] = {}
-        self._moved_at: dict[int, float] = {}
         self._pose_buttons: dict[str, object] = {}
         self._clients = 0
         self._message = ""
         self.book = None
-        self.counts = {"slider_moves": 0, "refreshes": 0}
+        self.counts = {"refreshes": 0}
+        self._init_sliders()
         self._init_calibrate()
 
     # --- life cycle ------------------------------------------------------------------
@@ -135,6 +136,7 @@ class Desk(CalibratePanel):
             with contextlib.redirect_stdout(io.StringIO()):  # viser announces its stop; the CLI says its own
                 self.server.stop()
             self.server = None
+        self._close_sliders()
 
     @property
     def port(self) -> int:
@@ -215,16 +217,9 @@ class Desk(CalibratePanel):
                                 initial_value=round(start, 1), hint=f"servo {joint.servo.id}, degrees")
         present = gui.add_number(f"{joint.name} now °", initial_value=round(start, 1), disabled=True)
         torque = gui.add_checkbox(f"{joint.name} torque", initial_value=True)
-        slider.on_update(lambda event, j=j: self._slider_moved(event, j))
+        self._watch_slider(slider, j)
         torque.on_update(lambda event, j=j: self._torque_switched(event, j))
-        self._sliders[j], self._present[j], self._torque[j] = slider, present, torque
-
-    def _slider_moved(self, event, j: int) -> None:
-        if event.client is None:  # the desk itself set it (following a pose move)
-            return
-        self._moved_at[j] = time.monotonic()
-        self.counts["slider_moves"] += 1
-        self.controller.set_joint(self.rig.joints[j].name, event.target.value)
+        self._present[j], self._torque[j] = present, torque
 
     def _torque_switched(self, event, j: int) -> None:
         if event.client is None:
@@ -388,7 +383,7 @@ class Desk(CalibratePanel):
                 if self._want_shell:
                     self._update_mesh("present", self._shell_mesh, np.asarray(state.present, dtype=float))
                     self._update_mesh("command", self._ghost_mesh, np.asarray(state.command, dtype=float))
-                self._sync_sliders(state=state)
+                self._sync_sliders()
                 self.counts["refreshes"] += 1
             except Exception:  # keep the page alive; the log says what went wrong
                 log.exception("desk: refresh failed")
@@ -406,6 +401,9 @@ class Desk(CalibratePanel):
         extra = f" · playing {state.playing}" if state.playing else ""
         extra += " · **recording**" if state.recording else ""
         status = f"**{mode}**{extra} · t {state.t_s:.1f} s · late ticks {state.late_ticks}"
+        problems = problems_summary(state.input_problems)  # OSC / MIDI inputs turned away or clamped
+        if problems:
+            status += f"\n\ninputs {problems}"
         if self._message:
             status += f"\n\n{self._message}"
         if self._status.content != status:
@@ -424,14 +422,3 @@ class Desk(CalibratePanel):
         limit = self.rig.max_temperature_c
         warm = [(n, t) for n, t in zip(self.rig.joint_names, temps) if np.isfinite(t) and t >= limit - WARM_MARGIN_C]
         return [f"- {n}: warm, {t:.0f} °C (faults at {limit:g} °C)" for n, t in warm if n not in state.alarms]
-
-    def _sync_sliders(self, state=None, force: bool = False) -> None:
-        """Move sliders to the targets where something other than the slider changed them (a pose)."""
-        state = state or self.controller.state()
-        now = time.monotonic()
-        for j, slider in self._sliders.items():
-            if not force and now - self._moved_at.get(j, -1e9) < SLIDER_QUIET_S:
-                continue
-            value = round(math.degrees(float(state.target[j])), 1)
-            if abs(slider.value - value) > 0.05:
-                slider.value = float(np.clip(value, slider.min, slider.max))

@@ -36,7 +36,9 @@ class LiveState:
     skipped_ticks: int = 0
     inputs: int = 0
     ignored: int = 0
-    rejected: int = 0
+    rejected: int = 0  # inputs turned away: NaN, inf, not a number (`controller.live.tally`)
+    clamped: int = 0  # inputs outside their joint's range, taken as the nearer end
+    input_problems: dict[str, dict[str, int]] = field(default_factory=dict)  # {joint: {reason: count}}
     fault: str | None = None
 
     def as_degrees(self, joint_names) -> dict:
@@ -48,4 +50,5 @@ class LiveState:
         return {"t_s": self.t_s, "mode": self.mode, "joints": joints, "alarms": dict(self.alarms),
                 "watchdog": self.watchdog, "pose_moving": self.pose_moving, "ticks": self.ticks,
                 "late_ticks": self.late_ticks, "inputs": self.inputs, "ignored": self.ignored,
-                "rejected": self.rejected, "fault": self.fault}
+                "rejected": self.rejected, "clamped": self.clamped,
+                "input_problems": {j: dict(n) for j, n in self.input_problems.items()}, "fault": self.fault}

@@ -49,7 +49,7 @@ class Tap(sdk.PortHandler):
         data, self.reply = self.reply[:length], self.reply[length:]
         return data
 
-    def isPacketTimeout(self):  # noqa: N802: what is not there by now never comes
+    def isPacketTimeout(self):  # noqa: N802 (SDK name); what is not there by now never comes
         return True
 
 
@@ -182,6 +182,16 @@ def test_a_fast_sync_read_reply_the_sdk_refuses_is_refused():
 
 
 # --- the backend on a scripted bus ------------------------------------------------------------------
+@pytest.fixture(autouse=True)
+def _patient_reads(monkeypatch):
+    """A reply's timeout of ~40 ms, not a pseudo-terminal's ~4: the scripted bus answers from a thread, which
+    a loaded machine may not run within 4 ms, and these tests compare the two routes' traffic byte for byte
+    (a late reply there is a retry on one route only). Silent replies are the faults' own, and wait it out."""
+    from controller.dynamixel import port
+
+    monkeypatch.setattr(port, "NO_ADAPTER_LATENCY_MS", 20.0)
+
+
 class BankOnPty:
     """Emulated servos (`ServoBank`) answering on a pseudo-terminal from a thread, no wire timing.
 
@@ -346,6 +356,7 @@ def test_faulty_sync_read_replies_come_to_what_they_came_to_through_the_sdk(faul
     _same(_run(DynamixelBackend, fault, edits=5, sync=True), _run(SdkRoute, fault, edits=5, sync=True))
 
 
+@pytest.mark.slow  # ~40 silent reads, each waiting out its timeout, on both routes
 def test_a_vanished_servo_is_found_and_reported_as_through_the_sdk():
     ours, theirs = _run(DynamixelBackend, "none", 6, vanish=3), _run(SdkRoute, "none", 6, vanish=3)
     assert "servo 3 stopped answering" in ours[1][2]

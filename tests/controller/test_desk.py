@@ -4,9 +4,7 @@ the virtual Protocol 2.0 bus) behind it; and the desk's gate (token, Host, Origi
 from __future__ import annotations
 
 import math
-import os
 import shutil
-import subprocess
 import threading
 import time
 import urllib.error
@@ -34,30 +32,19 @@ CHROMIUM_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-background-network
 
 
 # --- the browser ---------------------------------------------------------------------------------
-def _find_or_install_chromium() -> tuple[str | None, str]:
-    """Path of Debian's chromium, installing the package when we can (root and apt); else (None, why)."""
+def _find_chromium() -> tuple[str | None, str]:
+    """Path of a chromium on PATH, else (None, why). The suite installs nothing: `make browser` (which
+    `make test` runs first) installs Debian's chromium where it can."""
     for name in ("chromium", "chromium-browser"):
         path = shutil.which(name)
         if path:
             return path, ""
-    if shutil.which("apt-get") is None:
-        return None, "no chromium on PATH and no apt-get to install Debian's chromium package"
-    if os.geteuid() != 0:
-        return None, "no chromium on PATH; installing Debian's chromium package needs root (apt-get install chromium)"
-    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-    for update in (False, True):
-        if update:
-            subprocess.run(["apt-get", "update", "-q"], env=env, capture_output=True, timeout=300)
-        done = subprocess.run(["apt-get", "install", "-y", "-q", "--no-install-recommends", "chromium"],
-                              env=env, capture_output=True, text=True, timeout=600)
-        if done.returncode == 0 and shutil.which("chromium"):
-            return shutil.which("chromium"), ""
-    return None, f"apt-get install chromium failed: {done.stderr.strip().splitlines()[-1:]}"
+    return None, "no chromium on PATH (`make browser` installs Debian's chromium as root, or install one yourself)"
 
 
 @pytest.fixture(scope="module")
 def browser():
-    path, why = _find_or_install_chromium()
+    path, why = _find_chromium()
     if path is None:
         pytest.skip(f"no browser for the desk's end-to-end tests: {why}")
     from playwright.sync_api import sync_playwright
@@ -148,6 +135,17 @@ def press_on_slider(page, desk, j, key, expect_deg):
     raise AssertionError(f"the slider of joint {j} did not reach {expect_deg} (at {desk._sliders[j].value})")
 
 
+def _shows_the_shell(page, shot) -> bool:
+    page.screenshot(path=str(shot))
+    from PIL import Image
+
+    pixels = np.asarray(Image.open(shot).convert("RGB"), dtype=int)[:, :700]  # the 3-D view, left of the panel
+    background = np.median(pixels.reshape(-1, 3), axis=0)
+    drawn = np.abs(pixels - background).sum(axis=2) > 40
+    skin = (pixels[..., 0] - pixels[..., 2] > 30) & (pixels[..., 0] > 120)
+    return drawn.mean() > 0.005 and skin.sum() > 200
+
+
 def _poll(predicate, timeout_s=10.0):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -175,25 +173,19 @@ def test_a_slider_moves_the_servo_within_its_limits_and_the_page_shows_the_shell
     page = open_page(browser, desk)
     with BusGoalWatch(backend.bus, ids) as watch:
         press_on_slider(page, desk, 1, "End", 135.0)  # the slider jumps to the elbow's top, 135 degrees
-        assert _poll(lambda: math.degrees(ctl.state().present[1]) > 134.0, timeout_s=15), ctl.state()
-        time.sleep(0.2)
+        assert _poll(lambda: math.degrees(ctl.state().present[1]) > 134.0, timeout_s=30), ctl.state()
+        n = len(watch.samples)
+        assert _poll(lambda: len(watch.samples) > n + 2)  # the watch has read the bus since: the top goal is in
     goals_deg = ticks_to_deg(rig, 1, np.array(watch.samples)[:, 1])
     assert goals_deg.max() == pytest.approx(135.0, abs=0.1)
     lo, hi = math.degrees(rig.joints[1].lower), math.degrees(rig.joints[1].upper)
     assert ((goals_deg >= lo - 0.1) & (goals_deg <= hi + 0.1)).all()
     # What the host sent, tick by tick, kept the range, speed and acceleration limits.
     assert check_commands(np.array(backend.sent), limits_of(rig), rig.dt, np.zeros(3), names=rig.joint_names) == []
-    # The page shows the shell: the 3-D view is not blank, and has the shell's skin colour in it.
-    time.sleep(0.5)
+    # The page shows the shell: the 3-D view is not blank, and has the shell's skin colour in it (polled:
+    # the page draws the shell when its mesh has arrived).
     shot = tmp_path / "desk.png"
-    page.screenshot(path=str(shot))
-    from PIL import Image
-
-    pixels = np.asarray(Image.open(shot).convert("RGB"), dtype=int)[:, :700]  # the 3-D view, left of the panel
-    background = np.median(pixels.reshape(-1, 3), axis=0)
-    drawn = np.abs(pixels - background).sum(axis=2) > 40
-    skin = (pixels[..., 0] - pixels[..., 2] > 30) & (pixels[..., 0] > 120)
-    assert drawn.mean() > 0.005 and skin.sum() > 200
+    assert _poll(lambda: _shows_the_shell(page, shot), timeout_s=30), "no shell drawn in the 3-D view"
     page.close()
 
 
@@ -309,7 +301,8 @@ def test_closing_the_last_page_holds_the_puppet(desk_on_mock):
     ctl.set_joint("wrist", 150.0)
     desk._client_disconnected(None)
     assert _poll(lambda: ctl.state().watchdog)
-    time.sleep(0.3)
+    ticks = ctl.state().ticks
+    assert _poll(lambda: ctl.state().ticks > ticks + 30)  # control ticks, not wall-clock time, since the hold
     held = ctl.state().target[2]
     assert math.degrees(held) < 150.0 - 1.0  # braked to rest where it could, not carried on
 

@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from controller.backend import BackendError
-from controller.dynamixel.bus import DynamixelBackend
+from controller.dynamixel.bus import LOST_AFTER_TICKS, DynamixelBackend
 from controller.dynamixel.scan import reboot
 from controller.dynamixel.tables import HardwareError, Item
 from controller.clock import MonotonicClock
@@ -60,11 +60,23 @@ def play(rig, bus, end_s=1.6, during=None):
     return report, backend
 
 
+def _poll(condition, what: str, proc=None, deadline_s: float = 30.0) -> None:
+    """Wait until `condition()` holds; a generous deadline that only a real fault misses."""
+    end = time.monotonic() + deadline_s
+    while not condition():
+        if proc is not None and proc.poll() is not None:
+            pytest.fail(f"it ended (exit {proc.returncode}) before {what}: {proc.communicate()}")
+        if time.monotonic() > end:
+            pytest.fail(f"no {what} within {deadline_s:g} s")
+        time.sleep(0.01)  # polling, not synchronisation: the condition decides
+
+
 def test_open_configures_servos_and_plays_a_show():
     rig = rig_with()
     with VirtualBus.from_rig(rig) as bus:
         report, backend = play(rig, bus)
-        assert report.exit_code == 0 and report.ticks > 150
+        # However slow the machine: the show reached its end (late ticks are skipped, not counted here).
+        assert report.exit_code == 0 and report.show_time_s == pytest.approx(1.6)
         lo, hi = ServoMap.from_rig(rig).position_limits(rig)
         for j, joint in enumerate(rig.joints):
             servo = bus.servo(joint.servo.id)
@@ -76,8 +88,7 @@ def test_open_configures_servos_and_plays_a_show():
         elbow = bus.servo(2)
         last = ServoMap.from_rig(rig).to_ticks(backend.sent[-1])[1]
         assert elbow.read(Item.GOAL_POSITION) == pytest.approx(float(last), abs=1)
-        time.sleep(0.3)
-        assert abs(elbow.read(Item.PRESENT_POSITION) - last) < 12  # one degree
+        _poll(lambda: abs(elbow.read(Item.PRESENT_POSITION) - last) < 12, "the elbow within a degree of its goal")
         assert check_commands(np.array(backend.sent), limits_of(rig), rig.dt, np.zeros(3)) == []
 
 
@@ -104,7 +115,8 @@ def test_a_vanished_servo_stops_the_show_by_name_with_on_fault_stop():
     with VirtualBus.from_rig(rig) as bus:
         report, backend = play(rig, bus, during=lambda n: n == 40 and bus.vanish(2))
         assert report.exit_code == 4 and "joint elbow: servo 2 stopped answering" in report.fault
-        assert 40 < report.ticks < 60
+        # Control ticks run, not wall-clock time: lost after LOST_AFTER_TICKS silent reads in a row.
+        assert 40 < report.ticks <= 41 + LOST_AFTER_TICKS
         assert check_commands(np.array(backend.sent), limits_of(rig), rig.dt, np.zeros(3)) == []
         # The others were put in on_stop (hold): torque on.
         assert bus.servo(1).read(Item.TORQUE_ENABLE) == 1
@@ -126,8 +138,7 @@ def test_hardware_error_is_reported_and_reboot_clears_it():
         assert "joint shoulder: hardware error overload" in report.fault
         assert bus.servo(1).read(Item.HARDWARE_ERROR_STATUS) != 0
         reboot(bus.port, rig.bus_baudrate, 1)
-        time.sleep(0.05)
-        assert bus.servo(1).read(Item.HARDWARE_ERROR_STATUS) == 0
+        _poll(lambda: bus.servo(1).read(Item.HARDWARE_ERROR_STATUS) == 0, "the error cleared by the reboot")
 
 
 def test_overheating_servo_is_a_fault():
@@ -154,11 +165,9 @@ def test_sigint_applies_on_stop_on_the_mock_backend(tmp_path):
     log = tmp_path / "run.csv"
     proc = subprocess.Popen([exe, "play", str(WAVE), "--backend", "mock", "--log", str(log), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and not (log.exists() and log.read_text().count("\n") > 40):
-        time.sleep(0.02)
+    _poll(lambda: log.exists() and log.read_text().count("\n") > 40, "a growing log", proc)
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=15)
+    out, err = proc.communicate(timeout=60)  # generous: a loaded machine
     assert proc.returncode == 130, err
     assert "servos left in hold" in out
 

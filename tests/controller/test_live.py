@@ -202,7 +202,7 @@ def test_play_runs_a_show_through_the_limits(rig):
         ctl.play("bow")
 
 
-def _poll(predicate, timeout_s=3.0):
+def _poll(predicate, timeout_s=30.0):  # generous: only a real fault misses it
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if predicate():
