@@ -56,24 +56,29 @@ class _Traced(LiveController):
         return target
 
 
-def _latencies(ctl, backend, sent: list[tuple[float, float]]) -> np.ndarray:
-    """Per move (t_sent, target rad): the first write after it whose tick steered by that target."""
+def _latencies(ctl, backend, sent: list[tuple[float, float]]) -> tuple[np.ndarray, int]:
+    """Per move (t_sent, target rad): the first write after it whose tick steered by that target; and the
+    number of moves no tick ever steered by (lost: never arrived, or overtaken by the next move within a
+    tick). Targets are all distinct (`_targets`), so a lost move is never matched to a later one."""
     steered, written = np.array(ctl.steered), np.array(backend.written)
     n = min(len(steered), len(written))
     steered, written = steered[:n], written[:n]
-    out = []
+    out, lost = [], 0
     for t_sent, target in sent:
-        # OSC floats are float32: compare at their precision (slider steps are 1.7e-3 rad apart).
-        hit = np.flatnonzero((written > t_sent) & (np.abs(steered - target) < 1e-6))
+        # OSC floats are float32: compare at their precision (targets are 1.7e-6 rad apart at least).
+        hit = np.flatnonzero((written > t_sent) & (np.abs(steered - target) < 5e-7))
         if len(hit):
             out.append(written[hit[0]] - t_sent)
-    return np.array(out)
+        else:
+            lost += 1
+    return np.array(out), lost
 
 
 def _targets() -> np.ndarray:
-    """Distinct targets, degrees: a zig-zag of 0.1 degree steps (the desk slider's step), each a little apart."""
+    """Distinct targets, degrees: a zig-zag of 0.1 degree steps (the desk slider's step) plus 1e-4 degree a
+    move, so no two moves ask for the same angle (a lost move must not be matched to a later one)."""
     k = np.arange(MOVES)
-    return 30.0 + 0.1 * np.where((k // 50) % 2 == 0, k % 50, 50 - k % 50) + 0.0001 * (k % 7)
+    return 30.0 + 0.1 * np.where((k // 50) % 2 == 0, k % 50, 50 - k % 50) + 0.0001 * k
 
 
 def _session():
@@ -84,7 +89,8 @@ def _session():
     return rig, backend, ctl
 
 
-def osc_latency() -> np.ndarray:
+def osc_latency() -> tuple[np.ndarray, int, int]:
+    """Latencies (s) of the moves that reached the bus, moves lost, inputs the controller took."""
     from pythonosc.udp_client import SimpleUDPClient
 
     rig, backend, ctl = _session()
@@ -100,7 +106,7 @@ def osc_latency() -> np.ndarray:
                 time.sleep(GAP_S)
             time.sleep(0.1)
         ctl.shutdown()
-        return _latencies(ctl, backend, sent)
+        return (*_latencies(ctl, backend, sent), ctl.state().inputs)
     finally:
         ctl.close()
 
@@ -145,7 +151,7 @@ def slider_latency() -> np.ndarray | None:
             time.sleep(0.2)
             browser.close()
         ctl.shutdown()
-        return _latencies(ctl, backend, [(t, math.radians(deg)) for t, deg in sent])
+        return _latencies(ctl, backend, [(t, math.radians(deg)) for t, deg in sent])[0]
     finally:
         if desk is not None:
             desk.close()
@@ -191,18 +197,22 @@ def bare_viser_latency(moves: int = 200) -> np.ndarray | None:
 
 def _row(name: str, lat: np.ndarray | None, moves: int | None = None) -> tuple[str, str]:
     if lat is None or len(lat) == 0:
-        return name, "n/a (no chromium: apt-get install chromium)"
+        return name, "n/a (no chromium: `make browser` installs it)"
     ms = lat * 1e3
     return name, (f"median {np.median(ms):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms, "
-                  f"max {ms.max():.1f} ms ({len(ms)} moves)")
+                  f"p99.9 {np.percentile(ms, 99.9):.2f} ms, max {ms.max():.1f} ms ({len(ms)} moves)")
 
 
 def run() -> list[tuple[str, str]]:
-    osc = osc_latency()
+    osc, lost, taken = osc_latency()
     slider = slider_latency()
     bare = bare_viser_latency()
     tick_ms = 10.0
+    within = np.count_nonzero(osc * 1e3 <= 2 * tick_ms)
     return [_row("OSC message -> goal packet written (mock bus, 100 Hz loop)", osc),
+            ("OSC moves on the bus within two control ticks", f"{within} of {len(osc)}"),
+            ("OSC moves lost (no tick steered by them) / inputs the controller took",
+             f"{lost} / {taken} of {MOVES} sent"),
             _row("desk slider key press (Chromium) -> goal packet written", slider),
             ("for scale: half a control tick (the mean wait for the next tick)", f"{tick_ms / 2:.2f} ms"),
             _row("for scale: a lone viser slider, key press -> server callback", bare)]
