@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from controller.dynamixel import tables
 from controller.dynamixel.servo_map import ServoMap
 from kinematics import Rig
@@ -25,6 +27,7 @@ FOLLOW_FRACTION = 1.5     # the bake's follow_q16 = 1.5 hs (player.h, pr_joint):
 SOFT_ACCEL_NUM, SOFT_ACCEL_DEN = 11547005, 1000000  # 20/sqrt(3): min-jerk peak accel at half the limit
 WATCHDOG_MS = 100         # as controller/dynamixel/bus.py WATCHDOG_MS
 PROFILE_MARGIN = 1.25     # as controller/dynamixel/bus.py PROFILE_MARGIN (that module imports dynamixel_sdk)
+CREDIBLE_SLACK = 1e-6     # as controller/limiter.py _CREDIBLE_SLACK: a step changing by <= hs (1 + this) is followed
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,15 @@ def joint_ticks(rig: Rig) -> list[JointTicks]:
             follow_q16=int(hs * FOLLOW_FRACTION), limit_lo=int(limit_lo[j]), limit_hi=int(limit_hi[j]),
             profile_velocity=max(1, math.ceil(speed_rpm / tables.VELOCITY_UNIT_RPM))))
     return joints
+
+
+def host_follow_q16(rig: Rig) -> list[int]:
+    """Each joint's largest change of the target's step the host's limiter follows as a motion, in Q16 ticks a
+    tick^2: its unrounded acceleration bound with the host's slack (controller/limiter.py), where the board's
+    hs is rounded down (the bake's reference run takes the host's decisions, controller/bake/fit.py)."""
+    tpr = np.abs(ServoMap.from_rig(rig).ticks_per_rad)
+    return [math.floor(rig.max_accel[j] * rig.dt**2 * tpr[j] * ONE_Q16 * (1 + CREDIBLE_SLACK))
+            for j in range(rig.n_joints)]
 
 
 def watchdog_units() -> int:

@@ -4,30 +4,23 @@ Data form: a `Baked` holds the rig's `JointTicks`, the raw goal ticks ``(T, J)``
 one encoded stream (bytes) per joint. `write_sources` fills the templates in ``controller/bake/c/`` (real C
 files, compiled by the tests; the show data and rig constants are the only generated text) for a target.
 
-The check (`verify`): each joint's stream is decoded and run through the integer limiter exactly as the C core
-does it (controller/bake/fixed.py), and every tick must stay within `VERIFY_TICKS` of the offline run, so its
-goal rounds to within one tick of the Python player's. A joint that misses is held to limits widened to its own
-decoded stream (at most `MAX_WIDEN`), or fitted again tighter (`fit_joint`).
+The fit (controller/bake/fit.py): each joint's stream is fitted so that the board's integer limiter, held to the
+rig's limits in every phase, passes every decoded tick unchanged, and the stream checked through that limiter
+exactly as the C core runs it: every tick within `fit.VERIFY_TICKS` of the offline run, so its goal rounds to
+within one tick of the Python player's.
 """
 
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from controller.bake import codec
-from controller.bake.fixed import (
-    FOLLOW_FRACTION,
-    ONE_Q16,
-    JointTicks,
-    TickLimiter,
-    joint_ticks,
-    watchdog_units,
-)
-from controller.bake.offline import raw_goal_ticks
+from controller.bake.fit import fit_joint
+from controller.bake.fixed import JointTicks, host_follow_q16, joint_ticks, watchdog_units
+from controller.bake.offline import raw_goal_ticks, raw_target_ticks
 from controller.dynamixel.tables import CONTROL_TABLES, Item
 from kinematics import ConfigError
 
@@ -37,9 +30,6 @@ TARGETS = ("posix", "opencr", "esp32")
 #: player take ~100 kB); an ESP32's default app partition is 1.25 MB (the Arduino core and WiFi-less sketch
 #: ~300 kB). A host has room for anything.
 FLASH_FOR_DATA = {"opencr": 1024 * 1024 - 128 * 1024, "esp32": 1280 * 1024 - 320 * 1024, "posix": None}
-VERIFY_TICKS = 0.99            # decoded and limited, every tick this close to the offline run
-TOLERANCES = (0.9, 0.5, 0.25, 0.1)  # ticks: the fit's tolerance, tightened for a joint that misses
-MAX_WIDEN = 1.5                # the most a joint's limits are widened to follow its own decoded stream
 CORE_FILES = ("player.h", "player.c")
 SKETCH = "puppetrig_show"
 TABLE_ITEMS = (Item.TORQUE_ENABLE, Item.RETURN_DELAY_TIME, Item.OPERATING_MODE, Item.DRIVE_MODE,
@@ -52,17 +42,9 @@ class Baked:
     """A show ready to write: its rig's joints in ticks, the offline goals and one stream per joint."""
 
     show: object
-    joints: list[JointTicks]       # the rig's limits exactly
+    joints: list[JointTicks]       # the rig's limits exactly: the player holds every phase to them
     raw_ticks: np.ndarray  # (T, J) float
     streams: list[bytes]
-    show_joints: list[JointTicks]  # the show phase's: the rig's, or widened to a stream that rides them (`fit_joint`)
-
-    @property
-    def widened(self) -> list[tuple[int, float, float, float]]:
-        """(joint index, speed factor, acceleration factor, acceleration added in ticks a tick^2) of each joint
-        held to widened limits in the show phase."""
-        return [(j, held.smax_q16 / rig.smax_q16, held.hs_q16 / rig.hs_q16, (held.hs_q16 - rig.hs_q16) / ONE_Q16)
-                for j, (rig, held) in enumerate(zip(self.joints, self.show_joints)) if held != rig]
 
     @property
     def n_ticks(self) -> int:
@@ -78,65 +60,20 @@ class Baked:
         return self.data_bytes / max(len(self.streams), 1) / max(minutes, 1e-9)
 
 
-def verify(stream: bytes, joint: JointTicks, raw: np.ndarray) -> float:
-    """The largest distance in ticks of the decoded, limited stream from the offline run raw (T,) float."""
-    targets = codec.decode(stream, len(raw))
-    limiter = TickLimiter(joint, int(targets[0]))
-    worst = 0.0
-    for k, target in enumerate(targets.tolist()):
-        worst = max(worst, abs(limiter.step(target) / ONE_Q16 - raw[k]))
-    return worst
-
-
-def widened(joint: JointTicks, targets_q16: np.ndarray) -> JointTicks:
-    """The joint with its speed and acceleration bounds widened to take in the decoded stream's own (T,) Q16."""
-    step = int(np.abs(np.diff(targets_q16)).max(initial=0))
-    step2 = int(np.abs(np.diff(targets_q16, 2)).max(initial=0))
-    hs = max(joint.hs_q16, step2 + step2 % 2)
-    return replace(joint, smax_q16=max(joint.smax_q16, step), hs_q16=hs, follow_q16=int(hs * FOLLOW_FRACTION))
-
-
-def fit_joint(raw: np.ndarray, joint: JointTicks) -> tuple[bytes, JointTicks]:
-    """One joint's stream and the limits the player holds it to; a ConfigError naming the joint if none verifies.
-
-    First the rig's limits exactly, at the widest fit tolerance. A stream that rides its acceleration limit
-    (bang-bang moves the show asks faster than the rig allows) decodes a little above it where the cubic rounds
-    the corners, and a limiter held exactly to the limit then lags and strays; such a joint keeps the widest
-    tolerance and its limits are widened to the decoded stream's own speed and acceleration, at most by
-    `MAX_WIDEN` (the rig's limits still bound the offline run it decodes to within a tick). Only then tighter
-    tolerances at the rig's limits."""
-    stream = codec.encode(raw, TOLERANCES[0])
-    if verify(stream, joint, raw) < VERIFY_TICKS:
-        return stream, joint
-    wide = widened(joint, codec.decode(stream, len(raw)))
-    if (wide.hs_q16 <= joint.hs_q16 * MAX_WIDEN and wide.smax_q16 <= joint.smax_q16 * MAX_WIDEN
-            and verify(stream, wide, raw) < VERIFY_TICKS):
-        return stream, wide
-    worst = 0.0
-    for tol in TOLERANCES[1:]:
-        stream = codec.encode(raw, tol)
-        worst = verify(stream, joint, raw)
-        if worst < VERIFY_TICKS:
-            return stream, joint
-    raise ConfigError([f"joint {joint.id}: the baked stream strays {worst:.2f} ticks from the show after the "
-                       "limiter"])
-
-
 def bake(show) -> Baked:
     """Run the show offline and fit every joint's stream (the check passed, or a ConfigError)."""
     rig = show.rig
-    raw = raw_goal_ticks(show)
-    streams, held_joints = [], []
-    for j, joint in enumerate(joint_ticks(rig)):
+    raw, targets = raw_goal_ticks(show), raw_target_ticks(show)
+    joints, follows, streams = joint_ticks(rig), host_follow_q16(rig), []
+    for j, joint in enumerate(joints):
         try:
-            stream, held = fit_joint(raw[:, j], joint)
+            stream = fit_joint(raw[:, j], targets[:, j], joint, follows[j])
         except ConfigError as exc:
             raise ConfigError([f"{show.path.name}: joint {rig.joints[j].name}: {str(exc).split(': ', 1)[1]}; "
                                "slow the show down where it rides this joint's limits (puppetrig check shows "
                                "where), or report it"]) from None
         streams.append(stream)
-        held_joints.append(held)
-    return Baked(show=show, joints=joint_ticks(rig), raw_ticks=raw, streams=streams, show_joints=held_joints)
+    return Baked(show=show, joints=joints, raw_ticks=raw, streams=streams)
 
 
 def check_fits(baked: Baked, target: str) -> None:
@@ -185,8 +122,7 @@ def show_data_source(baked: Baked, trigger: str = "always", loop: bool = False) 
         "NAME": _c_string(show.name), "SHOW_FILE": _c_string(show.path.name), "RIG_FILE": _c_string(rig.path.name),
         "JOINT_NAMES": ", ".join(_c_string(n) for n in rig.joint_names), "TABLE": _table(rig),
         "N_JOINTS": str(rig.n_joints), "N_OFFSETS": str(rig.n_joints + 1),
-        "JOINTS": ",\n".join("    {" + ", ".join([str(getattr(j, f)) for f in fields] + [
-            str(h.smax_q16), str(h.hs_q16), str(h.follow_q16)]) + "}" for j, h in zip(baked.joints, baked.show_joints)),
+        "JOINTS": ",\n".join("    {" + ", ".join(str(getattr(j, f)) for f in fields) + "}" for j in baked.joints),
         "STREAM_BYTES": str(max(len(stream), 1)), "STREAM": ",\n".join(rows) or "0",
         "OFFSETS": ", ".join(f"{o}u" for o in offsets), "N_TICKS": str(baked.n_ticks),
         "DT_US": str(round(rig.dt * 1e6)), "ON_STOP": f"PR_ON_STOP_{rig.on_stop.upper()}",

@@ -1,7 +1,8 @@
 """The show run offline through the one command stream: the limited goals a baked player replays.
 
 Data form: ``goals_rad (T, J)`` float64, the command of every show tick 0..T-1 (`ticks_for` the show's duration at
-the rig's control rate), and ``raw_ticks (T, J)`` the same through the servo map, unrounded.
+the rig's control rate), and ``raw_ticks (T, J)`` the same through the servo map, unrounded; `raw_target_ticks`
+the show's own targets of those ticks through the servo map, before any limit.
 
 The run is the player's, without hardware or waiting: a `CommandStream` on a `SimulatedClock` with a backend
 that records what it is told and reports the servos where they were told to be. It starts at the show's first
@@ -53,3 +54,9 @@ def limited_goals(show) -> np.ndarray:
 def raw_goal_ticks(show) -> np.ndarray:
     """(T, J) float: the limited goals in raw servo ticks (direction, zero and gearing applied, unrounded)."""
     return ServoMap.from_rig(show.rig).raw_ticks(limited_goals(show))
+
+
+def raw_target_ticks(show) -> np.ndarray:
+    """(T, J) float: the show's targets of every show tick in raw servo ticks, unlimited and unrounded."""
+    rig = show.rig
+    return ServoMap.from_rig(rig).raw_ticks(show.sample(np.arange(ticks_for(show.duration, rig.dt)) * rig.dt))

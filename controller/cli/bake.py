@@ -2,9 +2,11 @@
 
 The show runs offline through the command stream (the rig's limits and control rate, no hardware); each joint's
 limited goals, in servo ticks, are stored as fixed-point cubic Hermite segments that decode to within one tick
-of every control tick. DIR gets the portable C player (decoder, limiter in ticks, soft start, Protocol 2.0,
-watchdog, trigger, on_stop), the show data as C source, the target's main (a POSIX program for a serial port or
-`puppetrig emulate`'s pseudo-terminal, or an Arduino sketch for OpenCR or an ESP32) and a README for flashing.
+of every control tick, and as exact runs where the show rides the rig's limits, so that the board's limiter,
+held to the rig's limits in every phase, passes every decoded goal unchanged. DIR gets the portable C player
+(decoder, limiter in ticks, soft start, Protocol 2.0, watchdog, trigger, on_stop), the show data as C source,
+the target's main (a POSIX program for a serial port or `puppetrig emulate`'s pseudo-terminal, or an Arduino
+sketch for OpenCR or an ESP32) and a README for flashing.
 A show that will not fit the target's flash, or does not match its rig, is refused (exit 2) before anything is
 written.
 """
@@ -52,7 +54,7 @@ def cmd_bake(args) -> int:
 
     from controller.bake import bake, build_command, check_fits, write_sources
     from controller.cli.outputs import check_output_folder
-    from controller.show import load_show
+    from controller.cli.shows import load_show_for_cli as load_show  # makes from_audio tracks
 
     out = check_output_folder("--out", args.out)
     _check_trigger(args.trigger, args.target)
@@ -70,11 +72,6 @@ def cmd_bake(args) -> int:
           f"(a 30 fps sample table takes ~10800)")
     for name, size in zip(rig.joint_names, (len(s) for s in baked.streams)):
         print(f"  {name}: {size} bytes")
-    for j, speed, accel, added in baked.widened:
-        print(f"  {rig.joint_names[j]}: the show rides its limits; its stream decodes with up to "
-              f"{100 * (speed - 1):.1f} % more speed and {100 * (accel - 1):.1f} % more acceleration "
-              f"({added:.2f} ticks/tick^2, under the goals' own rounding to whole ticks) than the rig's, "
-              "which the player allows it during the show")
     print(f"wrote {len(written)} files in {out}")
     if args.target == "posix":
         print("build:")

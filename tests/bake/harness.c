@@ -50,9 +50,6 @@ static void read_joint(pr_joint *j) {
     j->limit_lo = 0;
     j->limit_hi = 4095;
     j->profile_velocity = 0;
-    j->show_smax_q16 = j->smax_q16;
-    j->show_hs_q16 = j->hs_q16;
-    j->show_follow_q16 = j->follow_q16;
 }
 
 static uint8_t buf[1 << 20];

@@ -74,3 +74,12 @@ def test_out_that_is_a_file_is_refused(tmp_path, capsys):
     file.write_text("x")
     assert main(["bake", str(WAVE), "--out", str(file)]) == 2
     assert capsys.readouterr().err.startswith(f"--out: {file}: is a file")
+
+
+def test_a_show_with_a_jaw_from_its_sound_bakes(tmp_path, capsys):
+    """configs/shows/talk.yaml keys its jaw from its audio (`tracks: {jaw: {from_audio: ...}}`): bake loads
+    shows as the other commands do (controller/cli/shows.py), so the jaw is made from the sound and baked."""
+    out = tmp_path / "talk"
+    assert main(["bake", str(ROOT / "configs" / "shows" / "talk.yaml"), "--out", str(out)]) == 0
+    sizes = dict(re.findall(r"^  (\w+): (\d+) bytes$", capsys.readouterr().out, flags=re.M))
+    assert int(sizes["jaw"]) > 10 * int(sizes["eyes_pan"])  # the jaw moves with the speech; the eyes hold

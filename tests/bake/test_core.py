@@ -141,7 +141,11 @@ def test_decoder_matches_the_python_decoder(harness):
         n = int(rng.integers(2, 900))
         y = 2048 + np.cumsum(np.cumsum(rng.normal(0, 0.05, size=n))) + rng.integers(-1000, 1000)
         y = np.clip(y, 0, 4095)
-        data = codec.encode(y, float(rng.choice([0.9, 0.5])))
+        mask = np.zeros(n, dtype=bool)  # exact stretches: runs, landing on them from the cubic before
+        for start in rng.integers(1, n, size=int(rng.integers(0, 4))):
+            mask[start:start + int(rng.integers(1, 200))] = True
+        goals = np.round(y * Q).astype(np.int64)
+        data = codec.encode(y, float(rng.choice([0.9, 0.5])), (mask, goals))
         lines.append(f"D {n + 20} {data.hex()}")
         expected.append(" ".join(map(str, codec.decode(data, n + 20).tolist())))
     assert harness.ask(lines) == expected

@@ -17,15 +17,17 @@ import pytest
 
 from controller.bake import bake, build_command, write_sources
 from controller.bake.fixed import joint_ticks
-from controller.bake.offline import RecordingBackend
+from controller.bake.offline import RecordingBackend, raw_goal_ticks
 from controller.clock import SimulatedClock
 from controller.dynamixel import protocol
 from controller.dynamixel.servo_map import ServoMap
 from controller.dynamixel.tables import Item
 from controller.player import Player
+from controller.safety import Limits, check_commands
 from controller.show import load_show
 from sim.virtual_bus import VirtualBus
 from tests.bake.cbuild import compiler
+from tests.bake.stress import STRESS
 
 pytestmark = pytest.mark.slow
 
@@ -221,33 +223,39 @@ def test_a_servo_that_vanishes_stops_the_show(wave, wave_player):
         assert [bus.servo(i).read(Item.TORQUE_ENABLE) for i in (1, 3)] == [1, 1]
 
 
-STRESS = """name: stress
-rig: {rig}
-tracks:
-  shoulder:
-    interp: step
-    keys: [[0, 0], [0.5, 80], [1.3, -80], [2.0, 60], [2.4, -70], [3.5, 0]]
-  wrist:
-    interp: step
-    keys: [[0, 0], [0.4, 140], [1.0, -140], [1.5, 100], [1.8, -120], [2.9, 140], [3.5, 0]]
-  elbow:
-    keys: [[0, 0], [1, 120], [2, 0], [3.5, 0]]
-"""
 
 
-def test_a_show_that_rides_the_limits_plays_within_a_tick(tmp_path):
-    """Jumps the limiter turns into bang-bang moves at the acceleration limit: the cubic rounds their corners, so
-    the show phase holds these joints to their decoded stream's own bounds (at most MAX_WIDEN over the rig's),
-    and the goals still come within a tick of the Python player's."""
-    from controller.bake.generate import MAX_WIDEN
+def rounding_limits(rig) -> Limits:
+    """The rig's limits plus the rounding of goals to whole ticks, and nothing more: half a tick on the range,
+    a tick a step, two ticks a second difference (each goal within half a tick of the command it rounds)."""
+    tick = 1.0 / np.abs(ServoMap.from_rig(rig).ticks_per_rad)  # rad a tick, per joint
+    return Limits(lower=rig.lower - tick / 2, upper=rig.upper + tick / 2, max_speed=rig.max_speed + tick / rig.dt,
+                  max_accel=rig.max_accel + 2 * tick / rig.dt**2)
 
+
+def test_a_show_that_rides_the_limits_plays_within_a_tick_at_the_rigs_limits(tmp_path):
+    """Jumps the limiter turns into bang-bang moves at the acceleration and speed limits: the board's limiter,
+    held to the rig's limits in the show too, sends goals within a tick of the Python player's, and every goal
+    it sends, from the pose it read to the end, obeys the rig's limits up to the rounding to whole ticks
+    (controller.safety.check_commands, the host's own check)."""
     path = tmp_path / "stress.yaml"
     path.write_text(STRESS.format(rig=ROOT / "configs" / "rigs" / "arm3.yaml"))
     show = load_show(path)
-    baked = bake(show)
-    assert baked.widened and all(speed <= MAX_WIDEN and accel <= MAX_WIDEN for _, speed, accel, _ in baked.widened)
+    rig = show.rig
+    raw = raw_goal_ticks(show)
+    tpr = np.abs(ServoMap.from_rig(rig).ticks_per_rad)
+    riding = np.abs(np.diff(raw, 2, axis=0)) >= 0.999 * rig.max_accel * rig.dt**2 * tpr
+    assert riding.sum(axis=0).min() > 30  # every joint rides its acceleration limit 0.3 s or more (the steps 1.5 s)
     binary = build(show, tmp_path / "stress")
-    with VirtualBus.from_rig(show.rig) as bus:
+    start = [j.servo.zero_ticks for j in rig.joints]
+    with VirtualBus.from_rig(rig) as bus:
         status, stderr, packets = play(binary, bus, tmp_path)
     assert status == 0, stderr
-    check_show_goals(show, stderr, packets, [j.servo.zero_ticks for j in show.rig.joints])
+    goals, _ = check_show_goals(show, stderr, packets, start)
+    smap = ServoMap.from_rig(rig)
+    # every goal the limiter made; the last write is on_stop's hold at the pose last read (the host's bus does
+    # the same), which the show, ending in a move, leaves behind the goals
+    commands = smap.to_angles(np.array([v for _, v in goals[:-1]], dtype=float))
+    assert "on_stop: hold" in stderr
+    assert check_commands(commands, rounding_limits(rig), rig.dt, smap.to_angles(np.array(start, dtype=float)),
+                          names=rig.joint_names) == []

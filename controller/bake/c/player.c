@@ -154,42 +154,71 @@ static int32_t read_signed(pr_decoder *dec) {
 int pr_decoder_start(pr_decoder *dec, const uint8_t *data, const uint8_t *end) {
     dec->at = data;
     dec->end = end;
-    dec->p1_q4 = dec->p0_q4 = read_signed(dec);
-    dec->m1_q8 = dec->m0_q8 = read_signed(dec);
+    dec->pk_q4 = read_signed(dec);
+    dec->m_q8 = read_signed(dec);
+    dec->x_q16 = dec->pk_q4 * 4096;
+    dec->s_q16 = dec->d_q16 = 0;             /* at rest before tick 0 */
     dec->len = dec->i = 0;
     dec->first = 1;
     return dec->at <= dec->end && data < end ? 0 : -1;
 }
 
-int32_t pr_decoder_next(pr_decoder *dec) {
-    int64_t L, I, a, b, c, d, num;
-    if (dec->first) {
-        dec->first = 0;
-        return dec->p1_q4 * 4096;
+/* The next segment's header and fields (codec.py read_segment); 0 when the stream ends (the joint holds). */
+static int next_segment(pr_decoder *dec) {
+    uint32_t header;
+    if (dec->at >= dec->end) return 0;
+    header = read_varint(dec);
+    if (header == 0) return 0;
+    dec->len = header >> 1;
+    dec->kind = (uint8_t)(header & 1);
+    dec->i = 0;
+    if (dec->kind == PR_SEGMENT_CUBIC) {
+        dec->x0_q16 = dec->x_q16;
+        dec->m0_q8 = dec->m_q8;
+        dec->p1_q4 = dec->pk_q4 + read_signed(dec);
+        dec->m1_q8 = dec->m_q8 + read_signed(dec);
+    } else {
+        dec->run_q16 = dec->d_q16 + read_signed(dec);
     }
-    if (dec->i >= dec->len) {
-        uint32_t len;
-        if (dec->at >= dec->end) return dec->p1_q4 * 4096; /* after the last knot the joint holds it */
-        len = read_varint(dec);
-        if (len == 0) return dec->p1_q4 * 4096;
-        dec->p0_q4 = dec->p1_q4;
-        dec->m0_q8 = dec->m1_q8;
-        dec->p1_q4 = dec->p0_q4 + read_signed(dec);
-        dec->m1_q8 = dec->m0_q8 + read_signed(dec);
-        dec->len = len;
-        dec->i = 0;
-    }
-    dec->i += 1;
-    if (dec->i == dec->len) return dec->p1_q4 * 4096;
-    /* p(i) * L^3 with the Hermite basis scaled by L^3 (slopes are per tick, so times L); Q8 -> Q16 by * 256 */
-    L = dec->len;
-    I = dec->i;
+    return 1;
+}
+
+/* Tick i of L of the cubic Hermite from x0 (Q16, slope m0 Q8) to p1 (Q4, slope m1 Q8): p(i) * L^3 with the
+ * basis scaled by L^3 (slopes are per tick, so times L), the knot and slopes in Q16 by * 4096 and * 256. */
+static int64_t cubic_q16(const pr_decoder *dec) {
+    int64_t L = dec->len, I = dec->i, a, b, c, d, num;
     a = 2 * I * I * I - 3 * I * I * L + L * L * L;
     b = (I * I * I - 2 * I * I * L + I * L * L) * L;
     c = 3 * I * I * L - 2 * I * I * I;
     d = (I * I * I - I * I * L) * L;
-    num = a * 16 * dec->p0_q4 + b * dec->m0_q8 + c * 16 * dec->p1_q4 + d * dec->m1_q8;
-    return (int32_t)round_div(num * 256, L * L * L);
+    num = a * dec->x0_q16 + 256 * (b * dec->m0_q8 + c * 16 * dec->p1_q4 + d * dec->m1_q8);
+    return round_div(num, L * L * L);
+}
+
+int32_t pr_decoder_next(pr_decoder *dec) {
+    int64_t v, step;
+    if (dec->first) {
+        dec->first = 0;
+        return dec->x_q16;
+    }
+    if (dec->i >= dec->len && !next_segment(dec)) return dec->x_q16; /* after the last segment: hold */
+    dec->i += 1;
+    if (dec->kind == PR_SEGMENT_RUN) v = (int64_t)dec->x_q16 + dec->s_q16 + dec->run_q16;
+    else v = dec->i == dec->len ? (int64_t)dec->p1_q4 * 4096 : cubic_q16(dec);
+    step = v - dec->x_q16;
+    dec->d_q16 = (int32_t)(step - dec->s_q16);
+    dec->s_q16 = (int32_t)step;
+    dec->x_q16 = (int32_t)v;
+    if (dec->i == dec->len) {   /* the knot the next segment starts from */
+        if (dec->kind == PR_SEGMENT_CUBIC) {
+            dec->pk_q4 = dec->p1_q4;
+            dec->m_q8 = dec->m1_q8;
+        } else {
+            dec->pk_q4 = (int32_t)round_div(dec->x_q16, 4096);
+            dec->m_q8 = (int32_t)round_div(2 * (int64_t)dec->s_q16 + dec->d_q16, 512);
+        }
+    }
+    return (int32_t)v;
 }
 
 /* --- Protocol 2.0 (controller/dynamixel/protocol.py) ----------------------------------------------------- */
@@ -562,15 +591,8 @@ pr_error pr_tick(pr_player *pl) {
     } else if ((input & PR_INPUT_GO) && pl->phase == PR_PHASE_WAIT) {
         plan_soft_start(pl);
     }
-    for (j = 0; j < show->n_joints; ++j) {
-        pr_joint held = show->joints[j];
-        int32_t command;
-        if (pl->phase == PR_PHASE_SHOW) {
-            held.smax_q16 = held.show_smax_q16;
-            held.hs_q16 = held.show_hs_q16;
-            held.follow_q16 = held.show_follow_q16;
-        }
-        command = pr_limiter_step(&pl->lim[j], &held, target_of(pl, j));
+    for (j = 0; j < show->n_joints; ++j) {   /* every phase at the rig's limits */
+        int32_t command = pr_limiter_step(&pl->lim[j], &show->joints[j], target_of(pl, j));
         pl->goal[j] = pr_goal_ticks(command, pl->limit_lo[j], pl->limit_hi[j]);
     }
     if ((err = sync_write_all(pl, show->table->goal_position, 4, pl->goal)) != PR_OK) return err;

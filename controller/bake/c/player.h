@@ -75,9 +75,8 @@ typedef struct {
  * the servo map), the Min/Max Position Limits written at start, and the profile velocity. follow_q16: a target
  * whose step changes by more is a jump, not a motion (the host uses hs itself; a decoded stream carries its fit
  * error, so the bake allows 1.5 hs: the limits themselves are the windows below, whatever the target does).
- * show_*: the speed and acceleration bounds of the show phase: the rig's, or for a joint whose show rides its
- * limits, widened to its decoded stream's own (the cubic rounds bang-bang corners; controller/bake/generate.py
- * fit_joint); the soft start, the braking and the waits always use the rig's. */
+ * Every phase holds the joint to these limits, the show too: the bake fits the stream so that the limiter passes
+ * it unchanged (controller/bake/fit.py). */
 typedef struct {
     uint8_t id;
     int32_t lo_q16, hi_q16;     /* the joint range in ticks, rounded inward */
@@ -86,7 +85,6 @@ typedef struct {
     int32_t follow_q16;         /* the largest change of the target's step still followed as a motion */
     int32_t limit_lo, limit_hi; /* Min/Max Position Limit ticks (bus.py ServoMap.position_limits) */
     int32_t profile_velocity;   /* Profile Velocity, 0.229 rev/min units */
-    int32_t show_smax_q16, show_hs_q16, show_follow_q16;
 } pr_joint;
 
 /* The control-table addresses the player uses (X series: controller/dynamixel/tables.py), baked in. */
@@ -118,11 +116,19 @@ typedef struct {
     int32_t p, s, tgt, st;
 } pr_limiter;
 
-/* The decoder of one joint's stream: piecewise cubic Hermite, knots in Q4 ticks, slopes in Q8 ticks a tick. */
+/* The decoder of one joint's stream (controller/bake/codec.py): cubic Hermite segments (knots in Q4 ticks,
+ * slopes in Q8 ticks a tick) and runs of one second difference (Q16), from an exact state: the last goal, its
+ * step and its second difference. */
+#define PR_SEGMENT_CUBIC 0
+#define PR_SEGMENT_RUN 1
 typedef struct {
     const uint8_t *at, *end;
-    int32_t p0_q4, m0_q8, p1_q4, m1_q8;
+    int32_t x_q16, s_q16, d_q16;            /* the last goal, its step and second difference */
+    int32_t pk_q4, m_q8;                    /* the knot and slope the next segment starts from */
+    int32_t x0_q16, m0_q8, p1_q4, m1_q8;    /* a cubic: its start, its end knot */
+    int32_t run_q16;                        /* a run: its second difference */
     uint32_t len, i;            /* the segment's length in ticks and the tick within it */
+    uint8_t kind;               /* PR_SEGMENT_* */
     uint8_t first;              /* the next call gives tick 0, the first knot */
 } pr_decoder;
 
