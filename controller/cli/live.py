@@ -2,6 +2,11 @@
 
 All of them drive one `LiveController`, so every command passes the same safety layer. The desk
 is served on --host:--http-port (viser); the same token guards the desk and OSC.
+
+A show with `audio:` (--show) plays its sound on this machine's default output or `--audio-device` when the
+desk's button or OSC /play starts it (`controller.live.sound`: from its first frame, the show's frames follow the
+sound's clock; anything that interrupts the show mutes it). No sound device: one warning line, and the shows
+play silent (a rehearsal goes on); a named --audio-device that is not there is an error (exit 2).
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ import shutil
 import sys
 import time
 
+from controller.cli.audio_options import add_audio_arguments, list_audio_devices
 from controller.cli.backends import add_backend_arguments
 
 STATUS_EVERY_S = 1.0
@@ -25,7 +31,7 @@ def add_live_parser(sub) -> None:
                     "/puppetrig/stop, /puppetrig/resume) and MIDI control change, every tick through the "
                     "safety limits. With no input for --input-timeout seconds, or no desk page open, the "
                     "puppet holds. Ctrl-C or SIGTERM applies the rig's on_stop (exit 130 / 143).")
-    live.add_argument("rig", help="the rig YAML file")
+    live.add_argument("rig", nargs="?", help="the rig YAML file")
     add_backend_arguments(live)
     live.add_argument("--show", metavar="FILE",
                       help="a show file: its poses and the show itself are offered on the desk and to OSC; "
@@ -44,6 +50,7 @@ def add_live_parser(sub) -> None:
     live.add_argument("--midi-map", metavar="FILE", help="YAML map of MIDI control changes onto joints")
     live.add_argument("--midi-in", metavar="NAME", help="with --midi-map: the MIDI input port to open")
     live.add_argument("--quiet", action="store_true", help="no status line")
+    add_audio_arguments(live, "play the shows silent (no sound device is opened)")
     live.set_defaults(func=cmd_live)
 
 
@@ -57,8 +64,12 @@ def cmd_live(args) -> int:
     from controller.live.inputs import LOOPBACK_HOSTS, OscInput, load_midi_map, open_midi_input
     from controller.safety import StartRefused
     from controller.player import EXIT_FAULT, EXIT_START_REFUSED, StopSignals
-    from controller.show import load_show
+    from controller.cli.shows import load_show_for_cli as load_show  # makes from_audio tracks
 
+    if args.list_audio_devices:
+        return list_audio_devices()
+    if args.rig is None:
+        raise ConfigError(["live: give the rig YAML file (puppetrig live RIG)"])
     rig = load_rig(args.rig)
     if rig.n_joints == 0:
         raise ConfigError([f"{rig.path.name}: bones: the rig has no joints, so there is nothing to move"])
@@ -87,12 +98,16 @@ def cmd_live(args) -> int:
         print(f"live: listening on {args.host}, which is not loopback: token {token} "
               "(in the desk's URL, and as every OSC message's first argument)", flush=True)
 
+    from controller.live.sound import load_tracks
+
+    tracks = {} if args.no_audio else load_tracks(shows)  # decoded now: a bad sound file moves nothing (exit 2)
     backend = make_backend(args.backend, rig, port=args.port, baudrate=args.baud)
     controller = LiveController(rig, backend, input_timeout_s=args.input_timeout, poses=poses)
     controller.shows.update(shows)
     osc = OscInput(controller, host=args.host, port=args.osc_port, token=token)
     midi_port = desk = None
     signals = StopSignals()
+    controller.sound, playback = live_sound(args, tracks, rig)
     cli_log = CliLog(f"live {rig.name}").__enter__()  # to the end: closing the bus may warn too
     try:
         with signals:
@@ -109,7 +124,7 @@ def cmd_live(args) -> int:
                 from controller.live.desk import Desk
 
                 desk = Desk(controller, host=args.host, port=args.http_port, token=token,
-                            show_path=args.show).start()
+                            show_path=args.show, load_show=load_show).start()
                 print(f"live {rig.name}: desk at {desk.url}", flush=True)
             print(f"live {rig.name}: {args.backend} at {rig.control_rate_hz:g} Hz; OSC on {args.host}:{osc.port}"
                   f"{' (token required)' if token else ''}; Ctrl-C stops", flush=True)
@@ -130,7 +145,11 @@ def cmd_live(args) -> int:
         try:
             controller.close()
         finally:
+            if playback is not None:
+                playback.close()
             cli_log.__exit__(None, None, None)
+    if playback is not None and playback.error:
+        print(f"live {rig.name}: the sound failed while playing: {playback.error}", file=sys.stderr)
     if controller.fault:
         print(f"live {rig.name}: stopped: {controller.fault}", file=sys.stderr)
         return EXIT_FAULT
@@ -138,8 +157,38 @@ def cmd_live(args) -> int:
     return 0 if signals.signum is None else 128 + signals.signum
 
 
+def live_sound(args, tracks: dict, rig):
+    """(`LiveSound`, its playing `Playback`) for `tracks` (show name -> `Soundtrack`); (None, None) with none
+    (--no-audio, no show with sound), or when the default output will not open (warned: the shows play silent)."""
+    from kinematics import ConfigError
+
+    from controller.live.sound import Channel, LiveSound
+
+    if not tracks:
+        if args.audio_device is not None and not args.no_audio:
+            print(f"live {rig.name}: no show with `audio:`; --audio-device is not used", file=sys.stderr)
+        return None, None
+    from controller.audio.device import NULL, Playback
+
+    first = next(iter(tracks.values()))
+    channel = Channel(first.rate, first.channels)
+    try:
+        playback = Playback(channel, device=args.audio_device, on_fault=rig.on_fault, what="the shows' sound")
+        playback.__enter__()
+    except ConfigError as exc:
+        if args.audio_device is not None and args.audio_device.strip().lower() != NULL:
+            raise  # an output asked for by name that is not there: a typo to fix, not a silent show
+        why = exc.problems[0].split("; ")[0]  # the device's problem, without play's hints
+        print(f"live {rig.name}: {why}; the shows play silent (--list-audio-devices lists outputs)",
+              file=sys.stderr, flush=True)
+        return None, None
+    print(f"live {rig.name}: shows play their sound on {playback.name}", flush=True)
+    return LiveSound(playback.clock, channel, tracks, rig.dt), playback
+
+
 #: Printed once before the first status line: what its fields mean.
-STATUS_LEGEND = ("status every {every:g} s: show time, mode; inputs taken / ignored (a joint held by hand, a stop) / "
+STATUS_LEGEND = ("status every {every:g} s: show time, mode (and the show playing); inputs taken / ignored "
+                 "(a joint held by hand, a stop) / "
                  "rejected (not a number) / clamped (outside the joint's range); then joints as "
                  "present>target in degrees, the furthest from their targets first")
 STATUS_WIDTH = 100  # where the terminal's width is unknown (a pipe, a log file)
@@ -153,6 +202,9 @@ def status_line(controller, osc=None, width: int | None = None) -> str:
     s = controller.state()
     width = width or shutil.get_terminal_size((STATUS_WIDTH, 24)).columns
     mode = s.mode + (" hold(watchdog)" if s.watchdog and s.mode == "live" else "")
+    if s.playing:
+        sound = getattr(controller, "sound", None)
+        mode += f" playing {s.playing}" + (" with sound" if sound is not None and sound.playing else "")
     head = f"t={s.t_s:.1f}s {mode} in {s.inputs}/{s.ignored}/{s.rejected}/{s.clamped}"
     if osc is not None and (osc.counts["refused"] or osc.counts["bad"]):
         head += f" osc refused {osc.counts['refused']} bad {osc.counts['bad']}"

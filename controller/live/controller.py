@@ -27,7 +27,8 @@ one place:
   where the hand left it and restarts its limiter there, at rest. With every joint limp the mode
   is ``limp`` and no goals are written at all.
 - ``play(name | Show)``: a show through the same limits: soft start to its first frame, then its
-  frames at the control rate as targets; any joint input or pose cancels it where it has got to.
+  frames at the control rate as targets; any joint input or pose cancels it where it has got to. With
+  `sound` (`controller.live.sound`), a show's soundtrack starts on its first frame and times its frames.
 - ``start_take()`` / ``end_take()``: teach mode's recording: the present angles of every tick
   between them, (t_s (N,), angles (N, J) rad), for `controller.live.teach` to thin into keys.
 
@@ -96,6 +97,7 @@ class LiveController:
         self._temperature: np.ndarray | None = None
         self._attached = 0  # inputs present though silent (desk pages): no silence watchdog meanwhile
         self.shows: dict[str, object] = {}
+        self.sound = None  # a `controller.live.sound.LiveSound`: the shows' soundtracks, when there is a device
         self._profile_i = 0
         self._mode = LIVE
         self._watchdog = False
@@ -119,6 +121,8 @@ class LiveController:
         """End the loop thread, apply on_stop (unless stop() already did) and close the backend."""
         self.shutdown()
         with self._io_lock:
+            if self.sound is not None:
+                self.sound.stop()
             if not self._opened:
                 return
             self._opened = False
@@ -296,6 +300,8 @@ class LiveController:
                 self._pending_pose = None
                 self._pending_show = None
                 self._profile = None
+            if self.sound is not None:
+                self.sound.stop()
             if self._opened:
                 self.backend.stop(self.rig.on_stop)
             log.info("live: stopped (%s); inputs ignored until resume", self.rig.on_stop)
@@ -406,7 +412,11 @@ class LiveController:
                 self._profile = np.concatenate([lead, frames])
                 self._profile_i, self._profile_what = 0, self._show_name
                 self._pending_show = None
+                if self.sound is not None:
+                    self.sound.arm(self._profile, self._show_name, len(lead))
             if self._profile is not None:
+                if self.sound is not None:  # a show with sound: the row its sound is playing
+                    self._profile_i = self.sound.frame(self._profile, self._profile_i)
                 self._targets = self._profile[self._profile_i].copy()
                 self._profile_i += 1
                 if self._profile_i >= len(self._profile):
@@ -430,6 +440,8 @@ class LiveController:
                 state = stream.state
             else:  # stopped or limp: nothing is written; follow the servos so a restart starts where they are
                 state = stream.follow()
+            if self.sound is not None:  # a show ended or interrupted (by any input or mode) ends its sound
+                self.sound.follow(self._profile if self._mode == LIVE else None)
             present = np.array(state.position, dtype=float)
             alarms = {j.name: e for j, e in zip(self.rig.joints, state.errors) if e}
             temperature = None if state.temperature_c is None else np.array(state.temperature_c, dtype=float)

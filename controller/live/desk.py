@@ -87,11 +87,15 @@ class Desk(CalibratePanel, SliderPanel):
     show_path : the show file whose poses and show the page offers and where teach saves
         (created on the first save when it does not exist yet).
     token : required on every page load and websocket when set (see `controller.live.desk_gate`).
+    load_show : how the show file is read (default `controller.show.load_show`; the CLI's makes its
+        ``from_audio`` tracks, `controller.cli.shows.load_show_for_cli`). A show with `audio:` plays its sound
+        from its button when the controller has a `sound` (`controller.live.sound`).
     """
 
     def __init__(self, controller, host: str = "127.0.0.1", port: int = 8080, token: str | None = None,
-                 show_path: str | Path | None = None, shell: bool = True):
+                 show_path: str | Path | None = None, shell: bool = True, load_show=None):
         self.controller = controller
+        self._load_show = load_show
         self.rig = controller.rig
         self.host, self._port, self.token = host, int(port), token
         self.show_path = Path(show_path) if show_path else None
@@ -151,17 +155,20 @@ class Desk(CalibratePanel, SliderPanel):
 
     def _open_book(self, teach_book):
         if self.show_path is not None and self.show_path.exists():
-            book = teach_book.from_show(self.show_path, self.rig)
+            book = teach_book.from_show(self.show_path, self.rig, load=self._loader())
             self._load_show_into_controller()
             return book
         return teach_book.new(self.rig, name=self.show_path.stem if self.show_path else "taught")
 
-    def _load_show_into_controller(self) -> None:
+    def _loader(self):
         from controller.show import load_show
 
+        return self._load_show or load_show
+
+    def _load_show_into_controller(self) -> None:
         if self.show_path is None or not self.show_path.exists():
             return
-        show = load_show(self.show_path, rig=self.rig)
+        show = self._loader()(self.show_path, rig=self.rig)
         self.controller.shows[show.name] = show
         self.controller.poses.update(show.poses)
 

@@ -121,6 +121,7 @@ class TeachBook:
         self._tracks: dict[str, dict] = dict(tracks or {})
         self._keyframes: list[dict] = list(keyframes or [])
         self._comments = [c for c in comments if not c.startswith(HEADER)]
+        self.sound = False  # the show has `audio:` or `from_audio` tracks, which `to_yaml` cannot write yet
 
     @classmethod
     def new(cls, rig: Rig, name: str = "taught") -> TeachBook:
@@ -130,16 +131,19 @@ class TeachBook:
         return cls(rig, name)
 
     @classmethod
-    def from_show(cls, path: str | Path, rig: Rig | None = None) -> TeachBook:
-        """The show at `path` (checked by `load_show`), on `rig` or the rig its ``rig:`` names."""
+    def from_show(cls, path: str | Path, rig: Rig | None = None, load=load_show) -> TeachBook:
+        """The show at `path` (checked by `load`: `load_show`, or the CLI's, which makes ``from_audio`` tracks), on
+        `rig` or the rig its ``rig:`` names."""
         path = Path(path)
-        rig = load_show(path, rig=rig).rig
+        rig = load(path, rig=rig).rig
         spec = ShowSpec.model_validate(load_yaml(path))
         dump = spec.model_dump(by_alias=True, exclude_unset=True, exclude_none=True)
         tracks = {joint: {**track, "keys": [_plain(k) for k in track.get("keys", [])]}
                   for joint, track in dump.get("tracks", {}).items()}
-        return cls(rig, spec.name, spec.loop, poses=dump.get("poses"), tracks=tracks,
+        book = cls(rig, spec.name, spec.loop, poses=dump.get("poses"), tracks=tracks,
                    keyframes=dump.get("keyframes"), comments=_leading_comments(path))
+        book.sound = "audio" in dump or any("from_audio" in t for t in dump.get("tracks", {}).values())
+        return book
 
     # --- what the desk reads ---------------------------------------------------------------
     @property
@@ -217,6 +221,9 @@ class TeachBook:
         `ConfigError` (one line per problem, naming the file and field) and nothing is written.
         """
         path = Path(path)
+        if self.sound:  # written without them the show would lose its sound and its jaw: refuse, not lose
+            raise ConfigError([f"{path.name}: audio: teach cannot save a show with sound yet (its `audio:` and "
+                               "`from_audio` tracks would be lost); nothing saved"])
         if not Path(self.rig.path).is_file():
             raise ConfigError([f"{path.name}: rig: {self.rig.path} is not a file, so the show could not find its "
                                "rig; save the rig first; nothing saved"])
