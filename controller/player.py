@@ -70,6 +70,7 @@ class PlayReport:
     limited_ticks: int = 0         # ticks where safety changed the show's command
     fault: str | None = None       # why the backend stopped the show (on_fault: stop, a lost bus)
     faults: list[str] = field(default_factory=list)  # joints reported faulty while the show went on
+    opened: bool = False           # the backend's open() returned; a run that fails before sent no goal
     #: The lateness of the last `LATENESS_KEPT` ticks (a benchmark's percentiles); bounded, so a show looping
     #: all day keeps flat memory (a list of every tick grew 11 MB an hour at 100 Hz).
     lateness_s: deque = field(default_factory=lambda: deque(maxlen=LATENESS_KEPT), repr=False)
@@ -168,6 +169,7 @@ class Player:
         try:
             with self.stop_request:
                 self.backend.open()
+                self.report.opened = True
                 stream = CommandStream(self.rig, self.backend, self.clock)
                 self._play(stream, log_file)
         except BackendError as exc:

@@ -95,6 +95,9 @@ def cmd_play(args) -> int:
         except StartRefused as exc:
             print(str(exc), file=sys.stderr)
             return EXIT_START_REFUSED
+    if report.fault and not report.opened:  # the port, the servos or their errors refused: no goal was sent
+        print(f"{show.name}: not started: {report.fault}", file=sys.stderr)
+        return report.exit_code
     if playback and playback.error:
         print(f"{show.name}: the sound failed while playing: {playback.error}", file=sys.stderr)
     for fault in report.faults:
@@ -159,26 +162,36 @@ class _nothing:
 
 
 class _Progress:
-    """A rich progress line: show time, tick rate and late ticks, refreshed a few times a second."""
+    """A rich progress line: show time, tick rate and late ticks, refreshed a few times a second. Drawn from the
+    first tick on: a backend that fails to open leaves its one line, not a bar that never moved."""
 
     def __init__(self, show, end_s: float):
-        from rich.progress import BarColumn, Progress, TextColumn
-
-        self._progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                                  TextColumn("{task.fields[status]}"), transient=False)
-        self._task = self._progress.add_task(show.name, total=max(end_s, 1e-9), status="soft start")
+        self._name, self._total = show.name, max(end_s, 1e-9)
+        self._progress = self._task = None
         self._last = 0.0
         self._ticks_then, self._wall_then = 0, time.monotonic()
 
     def __enter__(self):
-        self._progress.__enter__()
         return self
 
     def __exit__(self, *exc):
-        self._progress.update(self._task, completed=self._progress.tasks[0].total if exc[0] is None else None)
+        if self._progress is None:
+            return False
+        self._progress.update(self._task, completed=self._total if exc[0] is None else None)
         return self._progress.__exit__(*exc)
 
+    def _start(self) -> None:
+        from rich.progress import BarColumn, Progress, TextColumn
+
+        self._progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                                  TextColumn("{task.fields[status]}"), transient=False)
+        self._task = self._progress.add_task(self._name, total=self._total, status="soft start")
+        self._progress.__enter__()
+        self._wall_then = time.monotonic()  # the rate from the first tick on, not from before the open
+
     def update(self, report, show_t: float) -> None:
+        if self._progress is None:
+            self._start()
         now = time.monotonic()
         if now - self._last < 0.1:
             return

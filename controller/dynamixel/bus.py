@@ -5,9 +5,10 @@ the end (hold / relax / torque, close), then the transactions they are made of. 
 packet handler are `controller.dynamixel.port`'s, scan and reboot `controller.dynamixel.scan`'s; the
 SDK is imported only inside ``controller/dynamixel/``.
 
-Open: ping every servo of the rig and check its model (a missing ID or a wrong model is one error
-naming the joint); with torque off write Return Delay Time 0, Operating Mode position, Drive Mode
-velocity-based profile, the joint range as Min/Max Position Limit, Profile Velocity a little above
+Open: ping every servo of the rig and check its model (the missing IDs one line, the wrong models
+another: `controller.dynamixel.roll_call`), refuse latched hardware errors (every such joint named,
+with the reboot that clears it); with torque off write Return Delay Time 0, Operating Mode position,
+Drive Mode velocity-based profile, the joint range as Min/Max Position Limit, Profile Velocity a little above
 the rig's speed limit (a second net under the host's limiter) with Profile Acceleration 0,
 and the Bus Watchdog (the servo stops by itself when the host goes silent); read the present pose
 (the player's soft start starts there), set the goals to it, then torque on.
@@ -25,7 +26,8 @@ register's value a moment older. Stale bytes are dropped before every request (`
 
 Faults, by kind (`controller.dynamixel.errors`, all BackendErrors): the port or adapter gone is
 `ConnectionLost`, raised at once and naming the port; no reply (`ServoSilent`) or a malformed one
-(`BadReply`) is retried within the tick; a servo silent for `LOST_AFTER_TICKS` ticks in a row, a servo
+(`BadReply`) is retried within the tick (once, for a servo silent the tick before); a servo silent
+`LOST_AFTER_TICKS` ticks in a row and `LOST_AFTER_S` since its last answer, a servo
 that answers a read with an error, a hardware error bit, or a temperature over the rig's
 `bus.max_temperature_c` is a fault reported by joint name. The rig's ``on_fault`` decides: ``stop``
 raises it (`ServoSilent` for a lost servo, else `ServoFault`; the player then applies ``on_stop`` and
@@ -52,7 +54,7 @@ import numpy as np
 from kinematics import Rig
 
 from controller.backend import Backend, BackendError, PerJointTorque, ServoState, joint_mask
-from controller.dynamixel import protocol, tables
+from controller.dynamixel import protocol, roll_call, tables
 from controller.dynamixel.errors import BadReply, ConnectionLost, ServoFault, ServoSilent, describe_hardware_error
 from controller.dynamixel.group_io import GroupIO
 from controller.dynamixel.port import PacketHandler, QuietPort, open_port
@@ -63,7 +65,8 @@ log = logging.getLogger(__name__)
 
 TRIES = 3                    # attempts of one transaction within a tick
 FAST_READ_FAILURES = 3       # consecutive Fast Sync Read failures before using plain Sync Read for good
-LOST_AFTER_TICKS = 5         # a servo silent this many ticks in a row is lost
+LOST_AFTER_TICKS = 3         # a servo silent this many ticks in a row, and
+LOST_AFTER_S = 0.05          # for this long since its last answer, is lost (named well within 100 ms)
 WATCHDOG_MS = 100            # the servo stops by itself this long after the host's last packet
 PROFILE_MARGIN = 1.25        # servo-side profile limits, as a multiple of the rig's
 OPEN_DEADLINE_S = 1.0        # open waits this long for a servo's first answer (a bus still starting up)
@@ -85,6 +88,7 @@ class _Joint:
     name: str
     id: int
     silent_ticks: int = 0
+    answered_s: float = 0.0  # monotonic s of its last answer, while others were silent (see `_whole_s`)
     fault: str = ""
 
 
@@ -111,6 +115,8 @@ class DynamixelBackend(PerJointTorque, Backend):
         self._use_fast_read = True
         self._fast_failures = 0
         self._any_silent = False  # a joint's silent_ticks is above 0
+        self._whole_s = 0.0  # monotonic s of the last position read every servo answered
+        self.now = time.monotonic  # the silence clock (s); a test's simulated clock replaces it
         self._all_answered = np.ones(rig.n_joints, dtype=bool)  # read-only: the mask when every servo answered
         self._all_answered.setflags(write=False)
         self._registers: dict[Item | tuple[Item, ...], tables.Register] = {}
@@ -135,6 +141,7 @@ class DynamixelBackend(PerJointTorque, Backend):
         self._open_deadline = time.monotonic() + self.open_deadline_s
         try:
             self._check_servos()
+            self._check_latched_errors()
             self._present_ticks = self._first_positions()
             self._configure(self._present_ticks)
         finally:
@@ -144,30 +151,46 @@ class DynamixelBackend(PerJointTorque, Backend):
         self._torque[:] = True
 
     def _check_servos(self) -> None:
-        problems = []
-        for j, joint in enumerate(self.rig.joints):
+        """Every servo answers a ping and is the rig's model: else one line for all the missing, one for all
+        the wrong models (`controller.dynamixel.roll_call`)."""
+        from kinematics.servos import MODEL_BY_NUMBER
+
+        silent, wrong = [], []
+        for joint in self.rig.joints:
             attempt = 0
             while True:
-                # The ping's ERR byte is not looked at: its alert bit is Hardware Error Status, read in rotation.
+                # The ping's ERR byte is not looked at: a latched hardware error is `_check_latched_errors`'s.
                 model_number, comm, _ = self.port.transaction(self.packets.ping, self.port, joint.servo.id)
                 kind = self._failure(comm)
                 attempt += 1
                 if kind is None or not self._try_again(attempt):
                     break
             if kind is not None:  # silent, or garbled, every time
-                problems.append(f"joint {joint.name}: servo {joint.servo.id} does not answer on {self.port_path} "
-                                f"at {self.baudrate} baud (check power, wiring, ID and baud; `puppetrig scan`)")
-                continue
-            expected = joint.servo.model.model_number
-            if model_number != expected:
-                from kinematics.servos import MODEL_BY_NUMBER
-
+                silent.append(roll_call.Absent(joint.name, joint.servo.id))
+            elif model_number != joint.servo.model.model_number:
                 found = MODEL_BY_NUMBER.get(model_number)
-                problems.append(f"joint {joint.name}: servo {joint.servo.id} is "
-                                f"{found.name if found else 'an unknown model'} (model number {model_number}), "
-                                f"the rig says {joint.servo.model.name} ({expected})")
+                wrong.append(roll_call.Absent(joint.name, joint.servo.id,
+                                              f"{found.name if found else 'an unknown model'} ({model_number})"))
+        problems = []
+        if silent:
+            problems.append(roll_call.not_answering(silent, self.rig.n_joints, self.port_path, self.baudrate))
+        if wrong:
+            expected = {j.name: f"{j.servo.model.name} ({j.servo.model.model_number})" for j in self.rig.joints}
+            problems.append(roll_call.wrong_models(wrong, expected))
         if problems:
             raise BackendError("; ".join(problems))
+
+    def _check_latched_errors(self) -> None:
+        """A servo holding a hardware error (it latches until a reboot, torque stays off): named, all at once,
+        before anything is written. Its status packets carry only the alert bit, which refuses nothing."""
+        latched = []
+        for j, joint in enumerate(self.joints):
+            bits = int(self._read_one_retried(j, Item.HARDWARE_ERROR_STATUS, "hardware error status",
+                                              "nothing was written"))
+            if bits:
+                latched.append(roll_call.Absent(joint.name, joint.id, describe_hardware_error(bits)))
+        if latched:
+            raise ServoFault(roll_call.latched_errors(latched, roll_call.rig_file(self.rig.path)))
 
     def _try_again(self, attempts: int) -> bool:
         """Another try after `attempts` failed ones: up to `TRIES`, and while open is within its deadline."""
@@ -236,6 +259,7 @@ class DynamixelBackend(PerJointTorque, Backend):
         if ok is None or ok.all():  # the group read came whole: the usual tick
             if fast:
                 self._fast_failures = 0
+            self._whole_s = self.now()
             if self._any_silent:
                 self._track_silence(self._all_answered)
             return values
@@ -243,7 +267,9 @@ class DynamixelBackend(PerJointTorque, Backend):
         ticks[ok] = values[ok]
         for j in np.flatnonzero(~ok):  # a group read failed: ask the silent ones one by one
             failure = None
-            for attempt in range(TRIES):
+            # Each try of a servo that is gone costs a packet timeout: one that was silent last tick too is
+            # asked once, so the ticks of a vanished servo stay near their period and it is named in time.
+            for attempt in range(1 if self.joints[j].silent_ticks else TRIES):
                 try:
                     ticks[j] = self._read_one(j, Item.PRESENT_POSITION)
                 except (*RETRIED, ServoFault) as exc:  # noise, late, or refused (a garbled request): ask again
@@ -267,13 +293,22 @@ class DynamixelBackend(PerJointTorque, Backend):
         return ticks
 
     def _track_silence(self, ok: np.ndarray) -> None:
+        """Lost: silent `LOST_AFTER_TICKS` ticks in a row and `LOST_AFTER_S` since its last answer (its ticks
+        run late, each try a timeout; by ticks too, so one slow tick of a paused host is no loss). Line noise
+        is cured by the tick's retries and never counts."""
         if not self._any_silent and ok.all():
             return  # nobody was silent and nobody is: every count stays 0
         self._any_silent = True  # until counted again below (a fault may raise on the way)
+        now = self.now()
         for j, joint in enumerate(self.joints):
-            joint.silent_ticks = 0 if ok[j] else joint.silent_ticks + 1
-            if joint.silent_ticks >= LOST_AFTER_TICKS and not joint.fault:
-                self._fault(j, f"servo {joint.id} stopped answering ({joint.silent_ticks} ticks)", ServoSilent)
+            if ok[j]:
+                joint.silent_ticks, joint.answered_s = 0, now
+                continue
+            joint.silent_ticks += 1
+            quiet_s = now - max(joint.answered_s, self._whole_s)
+            if joint.silent_ticks >= LOST_AFTER_TICKS and quiet_s >= LOST_AFTER_S and not joint.fault:
+                self._fault(j, f"servo {joint.id} stopped answering (silent {quiet_s * 1000:.0f} ms, "
+                               f"{joint.silent_ticks} ticks)", ServoSilent)
         self._any_silent = any(joint.silent_ticks for joint in self.joints)
 
     def _fault(self, j: int, what: str, kind: type[BackendError] = ServoFault) -> None:
@@ -305,8 +340,8 @@ class DynamixelBackend(PerJointTorque, Backend):
         if values is not None:
             for j in np.flatnonzero(ok & (values != 0)):
                 if not self.joints[j].fault:
-                    self._fault(j, f"hardware error {describe_hardware_error(int(values[j]))}; "
-                                   f"`puppetrig reboot RIG --joint {self.joints[j].name}` clears it")
+                    reboot = f"puppetrig reboot {roll_call.rig_file(self.rig.path)} --joint {self.joints[j].name}"
+                    self._fault(j, f"hardware error {describe_hardware_error(int(values[j]))}; `{reboot}` clears it")
         values = parts.get(Item.PRESENT_TEMPERATURE)
         if values is not None:
             for j in np.flatnonzero(ok & (values > self.rig.max_temperature_c)):
@@ -325,7 +360,6 @@ class DynamixelBackend(PerJointTorque, Backend):
         reg = self._register(item)
         data, comm, error = self.port.transaction(self.packets.readTxRx, self.port, self.ids[j], reg.address,
                                                   reg.size_bytes)
-        error &= ~protocol.ALERT_BIT  # the alert is Hardware Error Status's to report, read in rotation
         kind = self._failure(comm, error)
         if kind is not None:
             raise kind(self._describe(comm, error))
@@ -387,10 +421,16 @@ class DynamixelBackend(PerJointTorque, Backend):
     def _failure(self, comm: int, error: int = 0) -> type[BackendError] | None:
         """What an SDK transaction's result and status error came to: None (success), ServoSilent (no
         status packet; one from another ID is skipped by the SDK, so it reads as none), BadReply (a
-        corrupt or cut-short one) or ServoFault (an error in it). A result no servo causes raises here:
-        the port took part of a packet (ConnectionLost), or the SDK refused the packet (BackendError)."""
+        corrupt or cut-short one) or ServoFault (an error number in it). A result no servo causes raises
+        here: the port took part of a packet (ConnectionLost), or the SDK refused the packet (BackendError).
+
+        The alert bit (0x80) alone is no failure: in Protocol 2.0 it says a hardware error is latched, and
+        the instruction was carried out (its error number, bits 0-6, is 0). The SDK leaves the judging to
+        its caller (its getRxPacketError names the alert before any error number); its group reads, and
+        ours, never look at it. Hardware Error Status says which error it is: read at open
+        (`_check_latched_errors`) and in rotation."""
         if comm == sdk.COMM_SUCCESS:
-            return ServoFault if error else None
+            return ServoFault if error & protocol.ERROR_NUMBER_MASK else None
         if comm == sdk.COMM_RX_TIMEOUT:
             return ServoSilent
         if comm == sdk.COMM_RX_CORRUPT:
@@ -401,12 +441,11 @@ class DynamixelBackend(PerJointTorque, Backend):
     def _describe(self, comm: int, error: int) -> str:
         if comm != sdk.COMM_SUCCESS:
             return self.packets.getTxRxResult(comm).strip()
-        return self.packets.getRxPacketError(error).strip()
+        return self.packets.getRxPacketError(error & protocol.ERROR_NUMBER_MASK).strip()  # the error, not the alert
 
     def _write(self, joint: int, item: Item, value: int) -> None:
-        """Acknowledged write of one item, retried; for configuration, not the tick loop. Any error in
-        the status counts as a refusal, the alert bit too: configuration under a hardware error is not
-        to be trusted."""
+        """Acknowledged write of one item, retried; for configuration, not the tick loop. An error number in
+        the status is a refusal; the alert bit is not (open has refused a latched hardware error already)."""
         servo = self.rig.joints[joint].servo
         reg = CONTROL_TABLES[servo.model.name][item]
         data = int(value).to_bytes(reg.size_bytes, "little", signed=reg.signed)

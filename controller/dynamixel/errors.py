@@ -10,10 +10,10 @@ and servo ID, or the port.
   errors inside a transaction). No retry helps: the bus stops at once, whatever ``on_fault`` says.
 - `ServoSilent`: a servo sent no status packet in time (one from another ID is skipped by the SDK's
   parser, so it reads as none). Retried within the tick; a servo silent for ``LOST_AFTER_TICKS``
-  ticks in a row is lost, and the rig's ``on_fault`` decides.
+  ticks in a row and ``LOST_AFTER_S`` since its last answer is lost, and the rig's ``on_fault`` decides.
 - `BadReply`: a status packet came but is malformed (bad CRC, cut short, the wrong length). Retried
   within the tick like silence: line noise passes, a servo that never answers right is lost.
-- `ServoFault`: a servo answered, with an error: an error in its status packet (a refused write or
+- `ServoFault`: a servo answered, with an error: an error number in its status packet (a refused write or
   read), a Hardware Error Status bit, a temperature over the rig's limit.
 
 Anything else, a ValueError or IndexError from our own decoding, is a bug and propagates as one. The

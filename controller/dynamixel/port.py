@@ -25,8 +25,10 @@ dynamixel-sdk traps this module defends against (4.1.0):
 
 from __future__ import annotations
 
+import errno
 import os
 import select
+import stat
 import termios
 import time
 from pathlib import Path
@@ -38,7 +40,7 @@ from controller.backend import BackendError
 from controller.dynamixel import protocol
 from controller.dynamixel.errors import ConnectionLost
 
-__all__ = ["DEFAULT_LATENCY_MS", "PacketHandler", "QuietPort", "latency_timer_ms", "open_port"]
+__all__ = ["DEFAULT_LATENCY_MS", "PacketHandler", "QuietPort", "latency_timer_ms", "open_port", "why_not_a_port"]
 
 DEFAULT_LATENCY_MS = 16.0    # FTDI's default USB latency timer, what the SDK assumes
 NO_ADAPTER_LATENCY_MS = 1.0  # no USB adapter between us and the bus (a pty, a native UART)
@@ -242,14 +244,59 @@ class QuietPort(sdk.PortHandler):
 
 def open_port(path: str, baudrate: int, hint: str = "") -> QuietPort:
     """A `QuietPort` open on `path` at `baudrate`, timed with the adapter's latency timer (1 ms where
-    there is none); BackendError naming the port (and `hint`, the next step) where it cannot open."""
+    there is none); BackendError naming the port and why in a few words (`why_not_a_port`) where it
+    cannot open, with `hint` (the next step) where the adapter may be missing."""
+    reason = why_not_a_port(path)
+    if reason is not None:
+        raise BackendError(f"cannot open {path}: {_hinted(reason, hint)}")
     port = QuietPort(path)
     latency = latency_timer_ms(path)
     port.latency_ms = latency if latency is not None else NO_ADAPTER_LATENCY_MS
     try:
         opened = port.openPort() and port.setBaudRate(baudrate)
     except (OSError, ValueError) as exc:  # serial.SerialException is an OSError; a bad baud a ValueError
-        raise BackendError(f"cannot open {path}: {exc}; is the U2D2 plugged in?{hint}") from None
+        raise BackendError(f"cannot open {path}: {_hinted(_open_error(exc), hint)}") from None
     if not opened:
         raise BackendError(f"cannot open {path} at {baudrate} baud")
     return port
+
+
+_PLUGGED_IN = "; is the U2D2 plugged in?"
+
+
+def _hinted(reason: str, hint: str) -> str:
+    """The caller's next step (`puppetrig scan`) follows the question whether the adapter is there."""
+    return reason + hint if reason.endswith(_PLUGGED_IN) else reason
+
+
+def why_not_a_port(path: str) -> str | None:
+    """Why `path` cannot be a serial port, before opening it (None: it may be one): missing, a folder,
+    a regular file. Said in our words: pyserial's repeat the errno and the path twice."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        return _strerror(exc) + (_PLUGGED_IN if exc.errno == errno.ENOENT else "")
+    if stat.S_ISDIR(mode):
+        return "a folder, not a serial port; give the U2D2's device (/dev/ttyUSB0, /dev/serial/by-id/...)"
+    if not stat.S_ISCHR(mode):
+        return "a file, not a serial port; give the U2D2's device (/dev/ttyUSB0, /dev/serial/by-id/...)"
+    return None
+
+
+def _open_error(exc: Exception) -> str:
+    """pyserial's or the SDK's exception at open, in a few words, the errno once."""
+    if isinstance(exc, ValueError):
+        return str(exc)
+    code = getattr(exc, "errno", None)
+    if code == errno.EACCES:
+        return ("permission denied; add yourself to the dialout group (`sudo usermod -aG dialout $USER`, "
+                "then log in again)")
+    if code is not None:
+        return _strerror(exc) + _PLUGGED_IN
+    if isinstance(exc.__context__, termios.error):  # a character device that is no terminal (/dev/null)
+        return "not a serial port (it takes no serial settings)"
+    return f"{exc}{_PLUGGED_IN}"
+
+
+def _strerror(exc: OSError) -> str:
+    return (os.strerror(exc.errno) if exc.errno else str(exc)).lower()

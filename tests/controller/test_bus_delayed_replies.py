@@ -136,7 +136,7 @@ def test_open_still_names_a_servo_that_never_answers_once_its_deadline_passed(bu
     backend = DynamixelBackend(_rig(N), port=bus.port)
     backend.open_deadline_s = 0.0  # TRIES pings, as before
     try:
-        with pytest.raises(BackendError, match="joint j1: servo 2 does not answer"):
+        with pytest.raises(BackendError, match=r"1 of \d+ servos does not answer on .*: IDs 2 \(j1\)"):
             backend.open()
     finally:
         backend.close()

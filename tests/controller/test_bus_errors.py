@@ -9,9 +9,10 @@ import pytest
 
 from controller.backend import BackendError
 from controller.dynamixel import protocol
-from controller.dynamixel.bus import LOST_AFTER_TICKS, DynamixelBackend
+from controller.clock import SimulatedClock
+from controller.dynamixel.bus import LOST_AFTER_TICKS, TRIES, DynamixelBackend
 from controller.dynamixel.errors import BadReply, ConnectionLost, ServoFault, ServoSilent
-from controller.dynamixel.tables import HardwareError
+from controller.dynamixel.tables import HardwareError, Item
 from sim.virtual_bus import VirtualBus
 
 from .test_dynamixel_bus import play, rig_with
@@ -46,13 +47,74 @@ def test_a_servo_that_never_answers_is_silent(opened):
         backend.torque(ELBOW, True)
 
 
-def test_a_silent_servo_is_lost_after_lost_after_ticks(opened):
+def _on_sim_clock(backend, step_s: float) -> SimulatedClock:
+    """The backend's silence clock simulated: one whole tick at t = 0, then each tick `step_s` later."""
+    clock = SimulatedClock()
+    backend.now = clock.now
+    assert backend.read_state().errors == ("", "", "")
+    real_read_state = backend.read_state
+
+    def read_state():
+        clock.t += step_s
+        return real_read_state()
+
+    backend.read_state = read_state
+    return clock
+
+
+def test_a_silent_servo_is_lost_after_lost_after_s_of_silence(opened):
+    """At 1/64 s a tick (exact in binary): 3 silent ticks are 46.9 ms, under LOST_AFTER_S = 50 ms; the
+    4th (62.5 ms) names it. Time, not a count of ticks, since a vanished servo's ticks run late."""
     bus, backend = opened
+    _on_sim_clock(backend, 1 / 64)
+    bus.drop_replies(id=2, count=None)
+    for _ in range(3):
+        assert backend.read_state().errors == ("", "", "")  # silent, not lost yet
+    with pytest.raises(ServoSilent, match=r"joint elbow: servo 2 stopped answering \(silent 62 ms, 4 ticks\)"):
+        backend.read_state()
+
+
+def test_one_slow_tick_is_no_lost_servo(opened):
+    """A host that pauses (a second between ticks) still needs LOST_AFTER_TICKS silent ticks in a row."""
+    bus, backend = opened
+    _on_sim_clock(backend, 1.0)
     bus.drop_replies(id=2, count=None)
     for _ in range(LOST_AFTER_TICKS - 1):
-        assert backend.read_state().errors == ("", "", "")  # silent, not lost yet
-    with pytest.raises(ServoSilent, match=r"joint elbow: servo 2 stopped answering \(5 ticks\)"):
+        assert backend.read_state().errors == ("", "", "")
+    with pytest.raises(ServoSilent, match=f"joint elbow: servo 2 stopped answering .*{LOST_AFTER_TICKS} ticks"):
         backend.read_state()
+
+
+@pytest.mark.parametrize("noise", ["drop", "crc"])
+def test_line_noise_every_tick_is_never_a_lost_servo(opened, noise):
+    """One dropped reply or one bad CRC a tick is cured by the tick's retry, however far apart the ticks."""
+    bus, backend = opened
+    _on_sim_clock(backend, 1.0)
+    for _ in range(2 * LOST_AFTER_TICKS):
+        (bus.drop_replies if noise == "drop" else bus.corrupt_next_crc)(id=2, count=1)
+        assert backend.read_state().errors == ("", "", "")
+    assert all(joint.silent_ticks == 0 for joint in backend.joints)
+
+
+def test_a_servo_silent_the_tick_before_is_asked_once(opened, monkeypatch):
+    """Every try of a vanished servo costs a packet timeout: TRIES on its first silent tick, then one a tick."""
+    bus, backend = opened
+    _on_sim_clock(backend, 0.001)  # LOST_AFTER_S is never reached: it stays silent, not lost
+    asked = []
+    real_read_one = backend._read_one
+
+    def read_one(j, item):
+        asked.append((j, item))
+        return real_read_one(j, item)
+
+    monkeypatch.setattr(backend, "_read_one", read_one)
+    bus.vanish(2)
+    per_tick = []
+    for _ in range(4):
+        asked.clear()
+        backend.read_state()
+        per_tick.append(asked.count((1, Item.PRESENT_POSITION)))
+    assert per_tick == [TRIES, 1, 1, 1]
 
 
 def test_a_garbled_reply_is_a_bad_reply_and_is_retried_within_the_tick(opened):
@@ -72,14 +134,6 @@ def test_a_hardware_error_bit_is_a_servo_fault(opened):
     with pytest.raises(ServoFault, match="joint shoulder: hardware error overload"):
         for _ in range(10):  # Hardware Error Status is read in rotation, one item a tick
             backend.read_state()
-
-
-def test_a_servo_that_answers_writes_with_an_error_is_a_servo_fault():
-    rig = rig_with()
-    with VirtualBus.from_rig(rig) as bus:
-        bus.raise_hardware_error(3, int(HardwareError.OVERHEATING))  # every status now carries the alert bit
-        with pytest.raises(ServoFault, match="joint wrist: servo 3 refused"):
-            DynamixelBackend(rig, port=bus.port).open()
 
 
 def test_a_lost_connection_stops_at_once_naming_the_port(opened):

@@ -21,6 +21,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from controller.clock import SimulatedClock
 from controller.dynamixel import protocol as p
 from controller.dynamixel.bus import DynamixelBackend
 from kinematics import rig_from_dict
@@ -313,6 +314,8 @@ def _run(backend_class, fault: str, edits: int, vanish: int | None = None, sync:
     positions = {i + 1: 1000.0 + 37 * i for i in range(n)}
     bus = BankOnPty({i + 1: "XM430-W350" for i in range(n)}, positions)
     backend = backend_class(rig, port=bus.port)
+    clock = SimulatedClock()  # silence is timed on it: both routes lose a servo on the same tick
+    backend.now = clock.now
     try:
         backend.open()
         backend.read_state()  # answered: so the bus has taken in every byte of the open
@@ -325,6 +328,7 @@ def _run(backend_class, fault: str, edits: int, vanish: int | None = None, sync:
             bus.bank.vanish(vanish)
         ticks = []
         for k in range(edits + 6):  # 5 slow items in rotation: each read at least once after the faults
+            clock.t += 1 / 64  # a tick, exact in binary
             state = backend.read_state()
             ticks.append([np.full(n, np.nan) if x is None else x  # None: not read yet
                           for x in (state.position, state.velocity, state.temperature_c)])

@@ -178,6 +178,7 @@ def test_a_reply_of_another_length_from_the_asked_servo_is_a_bad_reply_not_a_val
     bus, backend = _open()
     try:
         backend.open()
+        backend.port.latency_ms = 50.0  # a generous timeout: on a busy host a reply is slow, never silent, here
         bus.fault(p.Instruction.READ, lambda r: p.encode_status(2, 0, int(POSITIONS[2]).to_bytes(4, "little")), 1)
         before = backend.packets.bad_replies
         with pytest.raises(BadReply):
@@ -195,6 +196,7 @@ def test_replies_that_did_not_fit_are_told_once_when_the_bus_closes(caplog):
     bus, backend = _open()
     try:
         backend.open()
+        backend.port.latency_ms = 50.0  # as above
         bus.fault(p.Instruction.READ, lambda r: p.encode_status(1, 0, int(POSITIONS[1]).to_bytes(4, "little")), 2)
         for _ in range(2):
             with pytest.raises(BadReply):  # a 4-byte reply to a 1-byte read

@@ -204,3 +204,34 @@ def test_check_refuses_options_it_would_ignore(capsys):
     assert line.startswith("--sim: preflights a show; arm3.yaml is a rig")
     line = _one_line_exit_2(["check", RIGS / "arm3.yaml", "--rig", RIGS / "head.yaml"], capsys)
     assert line.startswith("--rig: the rig to check a show against; arm3.yaml is a rig")
+
+
+# --- a backend that cannot open (issue 15) ---------------------------------------------------------------------
+def _not_started(argv, capsys) -> str:
+    """`play` that could not open its backend: exit 4 (a bus fault), one line on stderr, no progress bar drawn
+    and no claim about the servos' state (nothing was sent)."""
+    assert main(argv) == 4
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and "servos left in" not in lines[0]
+    return lines[0]
+
+
+def test_play_on_a_port_that_is_not_there_says_so_once(capsys):
+    line = _not_started(["play", str(SHOWS / "wave.yaml"), "--backend", "dynamixel", "--port", "/dev/nonexistent"],
+                        capsys)
+    assert line == ("wave: not started: cannot open /dev/nonexistent: no such file or directory; is the U2D2 "
+                    "plugged in? (`puppetrig scan` looks for servos)")
+
+
+def test_play_on_a_servo_with_a_latched_error_names_it_and_the_reboot(capsys, monkeypatch):
+    from sim.virtual_bus import VirtualBus
+
+    monkeypatch.chdir(ROOT)
+    show = "configs/shows/wave.yaml"
+    with VirtualBus({1: "XL430-W250", 2: "XL430-W250", 3: "XL430-W250"}) as bus:
+        bus.heat(1, 90)  # latched until a reboot
+        line = _not_started(["play", show, "--backend", "dynamixel", "--port", bus.port], capsys)
+    assert line == ("wave: not started: joint shoulder: servo 1 has a latched hardware error (overheating); "
+                    "`puppetrig reboot configs/rigs/arm3.yaml --joint shoulder` clears it")

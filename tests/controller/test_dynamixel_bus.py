@@ -1,5 +1,6 @@
 """The dynamixel backend (real dynamixel-sdk code) against emulated servos on the virtual bus."""
 
+import math
 import signal
 import subprocess
 import sys
@@ -11,7 +12,7 @@ import pytest
 import yaml
 
 from controller.backend import BackendError
-from controller.dynamixel.bus import LOST_AFTER_TICKS, DynamixelBackend
+from controller.dynamixel.bus import LOST_AFTER_S, LOST_AFTER_TICKS, DynamixelBackend
 from controller.dynamixel.scan import reboot
 from controller.dynamixel.tables import HardwareError, Item
 from controller.clock import MonotonicClock
@@ -105,9 +106,10 @@ def test_missing_servo_and_wrong_model_name_the_joint():
     with VirtualBus({1: "XL430-W250", 2: "XM430-W350"}) as bus:
         with pytest.raises(BackendError) as info:
             DynamixelBackend(rig, port=bus.port).open()
-    msg = str(info.value)
-    assert "joint elbow: servo 2 is XM430-W350 (model number 1020), the rig says XL430-W250 (1060)" in msg
-    assert "joint wrist: servo 3 does not answer" in msg
+        assert str(info.value) == (
+            f"1 of 3 servos does not answer on {bus.port} at 1000000 baud: IDs 3 (wrist); check power, wiring, ID "
+            f"and baud (`puppetrig scan --port {bus.port}` lists what answers); "
+            "wrong servo model: ID 2 (elbow) is XM430-W350 (1020), the rig says XL430-W250 (1060)")
 
 
 def test_a_vanished_servo_stops_the_show_by_name_with_on_fault_stop():
@@ -115,8 +117,9 @@ def test_a_vanished_servo_stops_the_show_by_name_with_on_fault_stop():
     with VirtualBus.from_rig(rig) as bus:
         report, backend = play(rig, bus, during=lambda n: n == 40 and bus.vanish(2))
         assert report.exit_code == 4 and "joint elbow: servo 2 stopped answering" in report.fault
-        # Control ticks run, not wall-clock time: lost after LOST_AFTER_TICKS silent reads in a row.
-        assert 40 < report.ticks <= 41 + LOST_AFTER_TICKS
+        # Lost after LOST_AFTER_TICKS silent reads in a row and LOST_AFTER_S of silence; ticks come no faster
+        # than the rig's rate, so that is within LOST_AFTER_S / dt ticks (and one for the read's jitter).
+        assert 40 < report.ticks <= 41 + max(LOST_AFTER_TICKS, math.ceil(LOST_AFTER_S / rig.dt) + 1)
         assert check_commands(np.array(backend.sent), limits_of(rig), rig.dt, np.zeros(3)) == []
         # The others were put in on_stop (hold): torque on.
         assert bus.servo(1).read(Item.TORQUE_ENABLE) == 1
