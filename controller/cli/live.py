@@ -59,6 +59,7 @@ def cmd_live(args) -> int:
 
     from kinematics import ConfigError, load_rig
 
+    from controller.backend import BackendError
     from controller.cli.backends import make_backend
     from controller.live.controller import LiveController
     from controller.live.inputs import LOOPBACK_HOSTS, OscInput, load_midi_map, open_midi_input
@@ -116,6 +117,9 @@ def cmd_live(args) -> int:
             except StartRefused as exc:
                 print(str(exc), file=sys.stderr)
                 return EXIT_START_REFUSED
+            except BackendError as exc:  # the port, a missing servo, a latched error: nothing was sent
+                print(f"live {rig.name}: not started: {exc}", file=sys.stderr)
+                return EXIT_FAULT
             osc.start()
             if args.midi_in:
                 midi_port = open_midi_input(args.midi_in, controller, midi_map)

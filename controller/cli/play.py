@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+from controller.cli.audio_options import add_audio_arguments, list_audio_devices
 from controller.cli.backends import add_backend_arguments, make_backend
 
 #: Held at the present pose before the soft start when sound plays: the device's buffer (30 ms) is already
@@ -35,14 +36,8 @@ def add_play_parser(sub) -> None:
     play.add_argument("--loops", type=int, default=1, metavar="N", help="play the show N times (default 1)")
     play.add_argument("--log", metavar="FILE", help="write one CSV row per tick (goal and present angles)")
     play.add_argument("--quiet", action="store_true", help="no progress line")
-    play.add_argument("--no-audio", action="store_true",
-                      help="play the motion without the show's sound, on the system clock (a machine with no "
-                           "sound device)")
-    play.add_argument("--audio-device", metavar="NAME|INDEX",
-                      help="the sound output: a number or (part of) a name from --list-audio-devices, or `null` "
-                           "(miniaudio's null device: the sound is discarded, its clock still runs the show); "
-                           "default: the system's default output")
-    play.add_argument("--list-audio-devices", action="store_true", help="list the sound outputs and exit")
+    add_audio_arguments(play, "play the motion without the show's sound, on the system clock (a machine with no "
+                              "sound device)")
     play.set_defaults(func=cmd_play)
 
 
@@ -57,7 +52,7 @@ def cmd_play(args) -> int:
     from controller.cli.shows import load_show_for_cli as load_show  # makes from_audio tracks
 
     if args.list_audio_devices:
-        return _list_audio_devices()
+        return list_audio_devices()
     if args.show is None:
         raise ConfigError(["play: give the show YAML file to play (puppetrig play SHOW)"])
     if args.log is not None:  # before anything is opened: a bad path must not cost a run, or move a servo
@@ -136,18 +131,6 @@ def _playback(args, soundtrack, rig):
 
     return Playback(soundtrack, device=args.audio_device, on_fault=rig.on_fault,
                     what=f"{Path(args.show).name}'s audio")
-
-
-def _list_audio_devices() -> int:
-    from controller.audio.device import list_devices
-
-    outputs = list_devices()
-    if not outputs:
-        print("no sound outputs found; `--audio-device null` plays on miniaudio's null device (sound discarded), "
-              "--no-audio on the system clock")
-    for out in outputs:
-        print(f"{out.index}: {out.name} ({out.backend})")
-    return 0
 
 
 class _nothing:

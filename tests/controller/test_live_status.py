@@ -91,3 +91,16 @@ def test_an_alarm_is_shortened_to_fit_not_dropped():
     ctl._alarms["elbow"] = "servo 2 stopped answering (5 ticks) " * 10
     line = status_line(ctl, width=100)
     assert len(line) <= 100 and "ALARM 1: elbow: servo 2 stopped" in line and line.endswith("…")
+
+
+def test_live_on_a_port_that_is_not_there_says_so_in_one_line(capsys):
+    """A bus that cannot open: one line naming the port, exit 4 (a bus fault), no traceback, no claim about
+    the servos' state (nothing was sent)."""
+    from controller.cli import main
+
+    argv = ["live", str(CONFIGS / "rigs" / "arm3.yaml"), "--backend", "dynamixel", "--port", "/dev/nonexistent",
+            "--no-desk", "--no-audio"]
+    assert main(argv) == 4
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["live arm3: not started: cannot open /dev/nonexistent: no such file or directory; is the U2D2 "
+                   "plugged in? (`puppetrig scan` looks for servos)"]

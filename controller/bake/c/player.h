@@ -25,7 +25,7 @@ extern "C" {
 
 #define PR_Q 16                 /* positions, steps and accelerations in ticks * 2^16 */
 #define PR_PACKET_MAX 512       /* one sync write of PR_MAX_JOINTS goals, stuffed, fits */
-#define PR_LOST_AFTER_TICKS 5   /* a servo silent this many ticks in a row is lost (bus.py LOST_AFTER_TICKS) */
+#define PR_LOST_AFTER_TICKS 5   /* a servo silent this many ticks in a row is lost (the host names it sooner: 3 ticks and 50 ms) */
 #define PR_TRIES 3              /* attempts of one configuration write or start read */
 
 /* Inputs the hardware layer reports (bits). */
