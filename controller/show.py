@@ -4,13 +4,17 @@ Form: DESIGN.md's "Show" section. A `Show` holds one `interpolate.Track` per rig
 a joint the show leaves alone, which holds its rest angle 0) in radians and seconds;
 `Show.sample(times (T,)) -> (T, J)` is vectorized over times.
 
-Key forms: ``[t_s, deg]``, ``[t_s, deg, interp]`` or a mapping ``{t, deg, interp, ease, in, out}``.
+Key forms: ``[t_s, deg]``, ``[t_s, deg, interp]``, ``[t_s, hold]`` or a mapping ``{t | dt, deg | ddeg | hold,
+interp, ease, in, out}`` (holds and relative keys: `controller.show_moves`).
 A key's interp governs the segment from it to the next key; ``ease: in | out | in_out`` is a bezier
 preset; explicit ``in``/``out`` handles ``[dt_s, ddeg]`` make their segment bezier. Keyframes put a
 key on every track their pose names. ``audio: {file, offset_s, gain_db}`` names the show's soundtrack
 (`ShowAudio`: a path and its place on the show's timeline; `controller.audio` decodes and plays it).
 A track may be ``{from_audio: {threshold_db, ...}}`` instead of keys: checked here, made from the sound by
 the `generate` that `load_show`'s caller passes (the core does not import `controller.audio`).
+``moves:`` and ``cues:`` place reusable moves (`controller.show_moves`: speed, scale, mirror, which key wins);
+what the loader accepts but an author should know (a cue over a track's keys, a pose keyframe landing between
+keys) is in `Show.warnings`, which `check` prints.
 """
 
 from __future__ import annotations
@@ -29,6 +33,8 @@ from kinematics.config import pydantic_problems, read_yaml
 
 from controller.bezier import ease_handles
 from controller.interpolate import Interp, Track, sample
+from controller.show_moves import Key as _Key
+from controller.show_moves import cue_wins, expand_cues, joint_lookup, pose_between, resolve_keys
 
 InterpName = Literal["step", "linear", "cubic", "bezier", "min_jerk"]
 EaseName = Literal["in", "out", "in_out"]
@@ -41,8 +47,11 @@ class _Spec(BaseModel):
 
 
 class KeySpec(_Spec):
-    t: float = Field(ge=0)
-    deg: float
+    t: float | None = Field(default=None, ge=0)
+    dt: float | None = Field(default=None, gt=0)  # seconds after the previous key
+    deg: float | None = None
+    ddeg: float | None = None  # degrees from the previous key
+    hold: bool = False  # the previous key's angle
     interp: InterpName | None = None
     ease: EaseName | None = None
     handle_in: tuple[float, float] | None = Field(default=None, alias="in")
@@ -53,9 +62,21 @@ class KeySpec(_Spec):
     def _short_form(cls, data):
         if isinstance(data, (list, tuple)):
             if len(data) not in (2, 3):
-                raise ValueError(f"a key is [t_s, deg] or [t_s, deg, interp], got {len(data)} items")
+                raise ValueError(f"a key is [t_s, deg] or [t_s, deg, interp], got {len(data)} items (or "
+                                 "[t_s, hold])")
+            if data[1] == "hold":
+                return dict(zip(("t", "hold", "interp"), (data[0], True, *data[2:])))
             return dict(zip(("t", "deg", "interp"), data))
         return data
+
+    @model_validator(mode="after")
+    def _one_time_one_angle(self):
+        if (self.t is None) == (self.dt is None):
+            raise ValueError("give `t` (show seconds) or `dt` (seconds after the previous key), one of them")
+        if (self.deg is not None) + (self.ddeg is not None) + self.hold != 1:
+            raise ValueError("give one of `deg`, `ddeg` (degrees from the previous key) or `hold: true` (the "
+                             "previous key's angle)")
+        return self
 
     @model_validator(mode="after")
     def _ease_is_bezier(self):
@@ -98,6 +119,14 @@ class KeyframeSpec(_Spec):
     ease: EaseName | None = None
 
 
+class CueSpec(_Spec):
+    t: float = Field(ge=0)
+    move: str = Field(min_length=1)
+    speed: float = Field(default=1.0, gt=0)  # time scale: 2 plays the move twice as fast
+    scale: float = 1.0  # angle scale
+    mirror: bool | dict[str, str] = False  # true: swap `_l`/`_r` joints; {a: b} or {a: -b}: these pairs
+
+
 class AudioSpec(_Spec):
     file: str = Field(min_length=1)
     offset_s: float = 0.0  # show time at which the file's first sample plays; negative trims the start
@@ -112,6 +141,8 @@ class ShowSpec(_Spec):
     poses: dict[str, dict[str, float]] = Field(default_factory=dict)
     tracks: dict[str, TrackSpec] = Field(default_factory=dict)
     keyframes: list[KeyframeSpec] = Field(default_factory=list)
+    moves: dict[str, dict[str, list[KeySpec]]] = Field(default_factory=dict)
+    cues: list[CueSpec] = Field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -150,6 +181,7 @@ class Show:
     duration: float = 0.0
     audio: ShowAudio | None = None
     generated: tuple[GeneratedTrack, ...] = ()  # made by `load_show(generate=...)`; their tracks[j] are then set
+    warnings: tuple[str, ...] = ()  # one line each, "file: field: ..."; the show plays, `check` tells them
 
     def sample(self, times) -> np.ndarray:
         """Joint angles (T, J) radians at show times (T,) seconds; wraps when the show loops."""
@@ -215,12 +247,16 @@ class _Kept:
 
     keys: dict[str, list[int]] = field(default_factory=dict)  # track name -> index in the file of each kept key
     keyframes: list[int] | None = None
+    cues: list[int] | None = None  # a cue of a move the schema refused is left out with it
 
     def key_index(self, track: str, n: int):
         return self.keys.get(track, range(n))
 
     def keyframe_index(self, n: int):
         return self.keyframes if self.keyframes is not None else range(n)
+
+    def cue_index(self, n: int):
+        return self.cues if self.cues is not None else range(n)
 
 
 def _valid_part(data: dict, exc: ValidationError, path: Path, kept: _Kept, rig_known: bool) -> ShowSpec | None:
@@ -233,9 +269,12 @@ def _valid_part(data: dict, exc: ValidationError, path: Path, kept: _Kept, rig_k
     tracks = dict(data.get("tracks") or {}) if isinstance(data.get("tracks"), dict) else {}
     poses = dict(data.get("poses") or {}) if isinstance(data.get("poses"), dict) else {}
     keyframes = list(data.get("keyframes") or []) if isinstance(data.get("keyframes"), list) else []
+    moves = dict(data.get("moves") or {}) if isinstance(data.get("moves"), dict) else {}
+    cues = list(data.get("cues") or []) if isinstance(data.get("cues"), list) else []
     top = {k: v for k, v in data.items() if k in ShowSpec.model_fields}
     drop_keys: dict[str, set[int]] = {}
     drop_keyframes: set[int] = set()
+    drop_cues: set[int] = set()
     for err in exc.errors(include_url=False):
         loc = tuple(err["loc"])
         head = loc[0] if loc else None
@@ -251,6 +290,11 @@ def _valid_part(data: dict, exc: ValidationError, path: Path, kept: _Kept, rig_k
             poses[loc[1]] = {k: v for k, v in pose.items() if len(loc) < 3 or k != loc[2]}
         elif head == "keyframes" and len(loc) >= 2 and isinstance(loc[1], int):
             drop_keyframes.add(loc[1])
+        elif head == "cues" and len(loc) >= 2 and isinstance(loc[1], int):
+            drop_cues.add(loc[1])
+        elif head == "moves" and len(loc) >= 2 and loc[1] in moves:
+            moves.pop(loc[1])
+            drop_cues.update(i for i, c in enumerate(cues) if isinstance(c, dict) and c.get("move") == loc[1])
         elif head == "rig" and not rig_known:
             return None  # no rig to check the rest against
         elif head is not None:  # a top-level field (a whole `tracks` that is no mapping is empty already)
@@ -260,7 +304,9 @@ def _valid_part(data: dict, exc: ValidationError, path: Path, kept: _Kept, rig_k
         kept.keys[name] = [i for i in range(len(keys)) if i not in bad]
         tracks[name] = {**tracks[name], "keys": [keys[i] for i in kept.keys[name]]}
     kept.keyframes = [i for i in range(len(keyframes)) if i not in drop_keyframes]
-    top.update(tracks=tracks, poses=poses, keyframes=[keyframes[i] for i in kept.keyframes])
+    kept.cues = [i for i in range(len(cues)) if i not in drop_cues]
+    top.update(tracks=tracks, poses=poses, keyframes=[keyframes[i] for i in kept.keyframes], moves=moves,
+               cues=[cues[i] for i in kept.cues])
     top.setdefault("name", path.stem)
     try:
         return ShowSpec.model_validate(top)
@@ -277,25 +323,6 @@ def _rig_path(spec: ShowSpec, path: Path, override) -> Path:
 
 
 # --- keys: gathered from tracks and keyframes, then checked ---------------------------
-
-@dataclass
-class _Key:
-    t: float
-    deg: float
-    interp: str | None
-    ease: str | None
-    handle_in: tuple[float, float] | None
-    handle_out: tuple[float, float] | None
-    where: str  # field path for messages
-
-
-def _joint_lookup(rig: Rig, name: str, where: str, file: str) -> tuple[int | None, list[str]]:
-    if name in rig.joint_names:
-        return rig.joint_index(name), []
-    near = difflib.get_close_matches(name, rig.joint_names, n=1)
-    hint = f"; did you mean {near[0]!r}?" if near else f" (joints: {', '.join(rig.joint_names)})"
-    return None, [f"{file}: {where}: no joint named {name!r} in rig {rig.name}{hint}"]
-
 
 def _range_problem(rig: Rig, j: int, deg: float, where: str, file: str) -> list[str]:
     joint = rig.joints[j]
@@ -314,8 +341,11 @@ def _build(spec: ShowSpec, path: Path, rig: Rig, kept: _Kept) -> Show:
     keys: dict[int, list[_Key]] = {}
     defaults: dict[int, str] = {}
     generated: list[GeneratedTrack] = []
+    warnings: list[str] = []
+    cued, bad = expand_cues(spec, rig, file, kept.cue_index(len(spec.cues)))
+    problems += bad
     for name, track in spec.tracks.items():
-        j, bad = _joint_lookup(rig, name, f"tracks.{name}", file)
+        j, bad = joint_lookup(rig, name, f"tracks.{name}", file)
         problems += bad
         if j is None:
             continue
@@ -326,20 +356,25 @@ def _build(spec: ShowSpec, path: Path, rig: Rig, kept: _Kept) -> Show:
                 problems.append(f"{file}: tracks.{name}.from_audio: makes the track from the show's sound; give "
                                 "the show `audio: {file: voice.wav}`")
         defaults[j] = track.interp
-        keys[j] = [_Key(k.t, k.deg, k.interp, k.ease, k.handle_in, k.handle_out, f"tracks.{name}.keys[{i}]")
-                   for i, k in zip(kept.key_index(name, len(track.keys)), track.keys)]
-        problems += _order_problems(keys[j], file)
+        own, bad = resolve_keys(track.keys, kept.key_index(name, len(track.keys)), f"tracks.{name}.keys", file)
+        problems += bad
+        keys[j], shadowed = cue_wins(own, cued.get(j, []), name, file)
+        warnings += shadowed
+    for j, js_cued in cued.items():
+        keys.setdefault(j, []).extend(k for c in js_cued for k in c.keys)
     _add_keyframes(spec, rig, keys, poses, file, problems, kept)
     for g in generated:
         if keys.get(g.joint):
-            problems.append(f"{g.where}: keyframes also set {g.name}; take it out of their poses (its track is "
-                            "made from the sound)")
+            by = "keyframes" if any(k.pose for k in keys[g.joint]) else "cues"
+            problems.append(f"{g.where}: {by} also set {g.name}; take it out of their "
+                            f"{'poses' if by == 'keyframes' else 'moves'} (its track is made from the sound)")
     tracks: list[Track | None] = [None] * rig.n_joints
     for j, js_keys in keys.items():
         if not js_keys:
             continue
         js_keys.sort(key=lambda k: k.t)
         problems += _clash_problems(js_keys, file)
+        warnings += pose_between(js_keys, rig.joint_names[j], file)
         for k in js_keys:
             problems += _range_problem(rig, j, k.deg, k.where, file)
         problems += _handle_problems(js_keys, file)
@@ -350,7 +385,8 @@ def _build(spec: ShowSpec, path: Path, rig: Rig, kept: _Kept) -> Show:
         raise ConfigError(problems)
     duration = max((float(t.times[-1]) for t in tracks if t is not None), default=0.0)
     return Show(name=spec.name, path=path, rig=rig, loop=spec.loop, tracks=tuple(tracks),
-                poses=poses, duration=duration, audio=audio, generated=tuple(generated))
+                poses=poses, duration=duration, audio=audio, generated=tuple(generated),
+                warnings=tuple(warnings))
 
 
 def _audio(spec: ShowSpec, path: Path, problems: list[str]) -> ShowAudio | None:
@@ -372,7 +408,7 @@ def _build_poses(spec: ShowSpec, rig: Rig, file: str, problems: list[str]) -> di
     for pose, joints in spec.poses.items():
         angles = np.full(rig.n_joints, np.nan)
         for name, deg in joints.items():
-            j, bad = _joint_lookup(rig, name, f"poses.{pose}.{name}", file)
+            j, bad = joint_lookup(rig, name, f"poses.{pose}.{name}", file)
             problems += bad
             if j is not None:
                 problems += _range_problem(rig, j, deg, f"poses.{pose}.{name}", file)
@@ -393,13 +429,8 @@ def _add_keyframes(spec, rig, keys, poses, file, problems, kept: _Kept) -> None:
         for j in np.flatnonzero(~np.isnan(poses[kf.pose])):
             deg = spec.poses[kf.pose][rig.joint_names[j]]
             keys.setdefault(int(j), []).append(
-                _Key(kf.t, deg, kf.interp, kf.ease, None, None, f"keyframes[{i}] ({kf.pose}.{rig.joint_names[j]})"))
-
-
-def _order_problems(keys: list[_Key], file: str) -> list[str]:
-    return [f"{file}: {b.where}: t {b.t:g} s does not come after the previous key's {a.t:g} s; "
-            "keys must be written in increasing time"
-            for a, b in zip(keys, keys[1:]) if b.t <= a.t]
+                _Key(kf.t, deg, kf.interp, kf.ease, None, None, f"keyframes[{i}] ({kf.pose}.{rig.joint_names[j]})",
+                     pose=kf.pose))
 
 
 def _clash_problems(keys: list[_Key], file: str) -> list[str]:

@@ -281,8 +281,10 @@ def plot_title(result: PreflightResult) -> str:
     return f"preflight: {result.show.name} on {result.show.rig.name} ({how})"
 
 
-def plot_preflight(result: PreflightResult, path, waveform=None) -> None:
+def plot_preflight(result: PreflightResult, path, waveform=None, notes=()) -> None:
     """Goal against simulated angle, and torque as a fraction of stall, per moving joint (PNG).
+
+    notes : lines drawn under the title (`check`'s near misses): the first three, then how many more.
 
     waveform : (times (M,) show s, low (M,), high (M,)) the soundtrack's envelope in [-1, 1], drawn in a strip
     under the joint curves on the same time axis; None for a silent show.
@@ -328,7 +330,8 @@ def plot_preflight(result: PreflightResult, path, waveform=None) -> None:
         bottom = [sound]
     for ax in bottom:
         ax.set_xlabel("show time s", fontsize=8)
-    fig.suptitle(plot_title(result), fontsize=10)
+    shown = list(notes[:3]) + ([f"and {len(notes) - 3} more"] if len(notes) > 3 else [])
+    fig.suptitle("\n".join([plot_title(result), *shown]), fontsize=10)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         # The title in the file's metadata too, where the format has it (PNG's tEXt, PDF's Info).

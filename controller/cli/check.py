@@ -1,7 +1,8 @@
 """`puppetrig check RIG|SHOW`: validate a rig (its bone table) or a show against its rig; `--sim` preflights it.
 
 Every problem of the file is told at once, one line each (exit 2). A preflight stopped by Ctrl-C / SIGTERM says
-where it stopped and exits 130 / 143, never PASSED.
+where it stopped and exits 130 / 143, never PASSED. A preflight figure within 10 % of its threshold (and not over
+it) is a near miss: a warning line after the report, and a line in the plot's title.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from kinematics.config import read_yaml
 
 EXIT_OK, EXIT_PREFLIGHT_FAILED = 0, 1
 #: Keys only a show has (a rig has `bones`): how `check` tells which kind of file it was given.
-SHOW_KEYS = ("tracks", "keyframes", "poses", "rig", "loop")
+SHOW_KEYS = ("tracks", "keyframes", "poses", "rig", "loop", "moves", "cues")
 #: What matplotlib writes (Agg, PDF, SVG, PS backends), by the suffix it goes by.
 PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".webp", ".tif", ".tiff", ".eps", ".ps")
 
@@ -110,12 +111,39 @@ def _preflight(show, plot_path, audio=None) -> int:
 
     result = run_preflight(show, on_tick=first_tick)
     _console().print(preflight_report(result))
+    near = near_misses(result)
+    for line in near:
+        _console().print(f"warning: {line}", style="yellow")
     if plot_path is not None:
-        plot_preflight(result, plot_path, waveform=_waveform(show, audio))
+        plot_preflight(result, plot_path, waveform=_waveform(show, audio), notes=near)
         print(f"wrote {plot_path}")
     if result.stopped_by is not None:
         return 128 + result.stopped_by
     return EXIT_OK if result.passed else EXIT_PREFLIGHT_FAILED
+
+
+#: A figure at or above this fraction of its threshold, and not over it, is a near miss.
+NEAR_MISS_FRACTION = 0.9
+
+
+def near_misses(result) -> list[str]:
+    """One line per preflight figure (of `result.joints`) within 10 % of the rig's `preflight:` threshold."""
+    lim = result.show.rig.preflight
+    lines = []
+    for jp in result.joints:
+        figures = (
+            (jp.peak_error_deg, lim.max_tracking_error_deg,
+             f"lags its goal by {jp.peak_error_deg:.2f} deg at t={jp.peak_error_t:.2f} s",
+             f"{lim.max_tracking_error_deg:g} deg"),
+            (jp.torque_fraction, lim.max_torque_fraction, f"needs {jp.torque_fraction:.1%} of its stall torque",
+             f"{lim.max_torque_fraction:.0%}"),
+            (jp.saturated_s, lim.max_saturated_s, f"is at its torque limit for {jp.saturated_s:.2f} s",
+             f"{lim.max_saturated_s:g} s"),
+            (jp.past_range_deg, lim.range_margin_deg, f"swings {jp.past_range_deg:.2f} deg past its range end",
+             f"{lim.range_margin_deg:g} deg"))
+        lines += [f"{jp.joint}: {text}, within 10 % of its limit {limit_text}: a near miss"
+                  for value, limit, text, limit_text in figures if 0 < NEAR_MISS_FRACTION * limit <= value <= limit]
+    return lines
 
 
 #: Columns of the waveform drawn under the joint curves: its peak envelope, not every sample.

@@ -1,7 +1,8 @@
 """What `puppetrig check SHOW` prints: each track's keys, duration, and the peak speed and
 acceleration the show asks of each joint at the control rate, flagged where the safety layer
 will have to slow the show down; for a show with `audio:`, the sound's length, rate and channels, and where
-keys and sound do not end together."""
+keys and sound do not end together; and the loader's warnings (`Show.warnings`: a cue over a track's own keys, a
+pose keyframe landing between a track's keys)."""
 
 from __future__ import annotations
 
@@ -117,8 +118,9 @@ def show_report(show: Show, audio=None):
     if not notes:
         notes.append("every track is within its joint's speed and acceleration limits: it plays as written")
     sound = [Text(line, style="yellow" if line.startswith("warning") else "") for line in audio_lines(show, audio)]
+    authored = [Text(f"warning: {w}", style="yellow") for w in show.warnings]  # cues over keys, poses between
     return Group(table, Text("keys (s: deg, then the interpolation to the next key):"), *keys,
-                 *(Text(n) for n in notes), *sound)
+                 *(Text(n) for n in notes), *sound, *authored)
 
 
 _INTERP_NAMES = {int(v): k for k, v in INTERP.items()}

@@ -122,6 +122,7 @@ class TeachBook:
         self._keyframes: list[dict] = list(keyframes or [])
         self._comments = [c for c in comments if not c.startswith(HEADER)]
         self.sound = False  # the show has `audio:` or `from_audio` tracks, which `to_yaml` cannot write yet
+        self.authored = ""  # the show's moves / cues / holds / relative keys, which `to_yaml` cannot write yet
 
     @classmethod
     def new(cls, rig: Rig, name: str = "taught") -> TeachBook:
@@ -143,6 +144,7 @@ class TeachBook:
         book = cls(rig, spec.name, spec.loop, poses=dump.get("poses"), tracks=tracks,
                    keyframes=dump.get("keyframes"), comments=_leading_comments(path))
         book.sound = "audio" in dump or any("from_audio" in t for t in dump.get("tracks", {}).values())
+        book.authored = _authored_forms(dump)
         return book
 
     # --- what the desk reads ---------------------------------------------------------------
@@ -224,6 +226,9 @@ class TeachBook:
         if self.sound:  # written without them the show would lose its sound and its jaw: refuse, not lose
             raise ConfigError([f"{path.name}: audio: teach cannot save a show with sound yet (its `audio:` and "
                                "`from_audio` tracks would be lost); nothing saved"])
+        if self.authored:  # written flat they would be lost or garbled: refuse, not lose
+            raise ConfigError([f"{path.name}: {self.authored}: teach cannot save a show written with moves, cues, "
+                               "holds or relative keys yet (they would be lost); nothing saved"])
         if not Path(self.rig.path).is_file():
             raise ConfigError([f"{path.name}: rig: {self.rig.path} is not a file, so the show could not find its "
                                "rig; save the rig first; nothing saved"])
@@ -440,3 +445,15 @@ def _tidy(value):
     if isinstance(value, list):
         return [_tidy(v) for v in value]
     return value
+
+
+def _authored_forms(dump: dict) -> str:
+    """The show file's fields that `to_yaml` cannot write back ("moves, cues, tracks.jaw.keys[2]"), or ""."""
+    found = [field for field in ("moves", "cues") if dump.get(field)]
+    for joint, track in dump.get("tracks", {}).items():
+        for i, key in enumerate(track.get("keys", [])):
+            held = isinstance(key, (list, tuple)) and len(key) > 1 and key[1] == "hold"
+            if held or (isinstance(key, dict) and ({"hold", "dt", "ddeg"} & set(key))):
+                found.append(f"tracks.{joint}.keys[{i}]")
+                break
+    return ", ".join(found)
