@@ -103,11 +103,9 @@ def test_interactive_steps_on_mock(rig_path, backend):
     def ask(prompt):
         deg = next(steps)
         if deg is None:  # the sweep: the sampler thread runs while the puppeteer moves the joint
-            import time
-
             for d in (-70, -20, 40, 85):
                 backend.bus.move_by_hand(1, true_ticks(d))
-                time.sleep(0.06)
+                until_sampled(backend.bus)
         else:
             backend.bus.move_by_hand(1, true_ticks(deg))
         return ""
@@ -200,6 +198,17 @@ GOAL_ADDRESS = CONTROL_TABLES["XL430-W250"][Item.GOAL_POSITION].address
 SHOULDER_MAX_DPS = 180.0  # arm3.yaml
 SWEEP_DEG = (-25.0, 30.0)  # a short sweep keeps the dry run short (the range about -22..27)
 LEFT_AT_DEG = 15.0         # where the puppeteer lets go after the sweep
+
+
+def until_sampled(bus, packets: int = 4) -> None:
+    """Wait until the calibrate sampler has read the bus since the hand moved: `packets` more instructions
+    reached the emulator (a read_state is a position read and at most one slow item, so by the fourth a
+    whole read after the move has been taken); polled, with a deadline only a stalled sampler misses."""
+    seen = bus.stats()["packets"]
+    end = time.monotonic() + 30
+    while bus.stats()["packets"] < seen + packets:
+        assert time.monotonic() < end, "the sampler thread did not read the bus within 30 s"
+        time.sleep(0.005)  # polling, not synchronisation: the emulator's packet count decides
 
 
 class FastForwardClock:
@@ -432,7 +441,7 @@ class Puppeteer:
             for deg in {"Put": [rest], "Move": [positive], "Sweep": sweep}[step]:
                 self.bus.move_by_hand(servo, ticks(deg))
                 if step == "Sweep":  # the sampler thread reads at 50 Hz meanwhile
-                    time.sleep(0.06)
+                    until_sampled(self.bus)
             return ""
         key = {"Dry": "dry_run", "Write": "write"}[step]
         answer = self.answers[key]
@@ -502,16 +511,18 @@ def test_cli_skip_and_quit_move_nothing_then_ask_before_writing(rig_path, bus):
 
 
 class CtrlCAt(FastForwardClock):
-    """A clock on which the puppeteer presses Ctrl-C (a real SIGINT to this process) `at_s` into the dry run."""
+    """A clock on which the puppeteer presses Ctrl-C (a real SIGINT to this process) `at_ticks` into the
+    dry run: counted in ticks, not seconds, so a loaded machine (late ticks shift the schedule) still
+    stops it at the same command."""
 
-    def __init__(self, at_s: float):
+    def __init__(self, at_ticks: int):
         super().__init__()
-        self.at_s, self.first, self.fired = at_s, None, False
+        self.at_ticks, self.ticks, self.fired = at_ticks, 0, False
 
     def sleep_until(self, t: float) -> None:
         super().sleep_until(t)
-        self.first = t if self.first is None else self.first
-        if t - self.first >= self.at_s and not self.fired:
+        self.ticks += 1
+        if self.ticks > self.at_ticks and not self.fired:
             self.fired = True
             os.kill(os.getpid(), signal.SIGINT)
 
@@ -521,7 +532,7 @@ def test_cli_ctrl_c_during_the_dry_run_leaves_on_stop_and_the_rig_unchanged(rig_
     rig_path.write_text(text)
     made = []
     who = Puppeteer(bus, dry_run="")
-    clock = CtrlCAt(1.5)
+    clock = CtrlCAt(150)  # 1.5 s of dry run
     code = run_calibrate(cli_args(rig_path), make_backend=make_tapped(bus, made), ask=who.ask, say=who.say,
                          clock=clock)
     assert clock.fired and code == 128 + signal.SIGINT, (code, who.lines)

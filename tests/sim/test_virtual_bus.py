@@ -59,29 +59,33 @@ def port(bus):
     port.closePort()
 
 
+PATIENCE_S = 30.0  # a test process (or emulator) descheduled this long is a real fault
+
+
 class PatientPacketHandler(sdk.Protocol2PacketHandler):
-    """dynamixel_sdk's Protocol 2.0 handler, except that a unicast exchange that times out is sent once more.
+    """dynamixel_sdk's Protocol 2.0 handler, except that a unicast exchange that times out is sent again.
 
     Its rxPacket checks the timeout (on time.time) right after an empty read without reading again,
     so a test process descheduled for more than the 34 ms timeout on a loaded machine misses a
-    reply that did arrive. Tests about lost replies use `strict` instead.
+    reply that did arrive (and an emulator descheduled as long answers late): sent again until
+    `PATIENCE_S`. Tests about lost replies use `strict` instead.
     """
 
     retries = 0
 
     def txRxPacket(self, port, txpacket):
-        original = list(txpacket)
+        original, end = list(txpacket), time.monotonic() + PATIENCE_S
         rxpacket, result, error = super().txRxPacket(port, txpacket)
-        if result == sdk.COMM_RX_TIMEOUT and original[4] != sdk.BROADCAST_ID:
+        while result == sdk.COMM_RX_TIMEOUT and original[4] != sdk.BROADCAST_ID and time.monotonic() < end:
             type(self).retries += 1
-            rxpacket, result, error = super().txRxPacket(port, original)
+            rxpacket, result, error = super().txRxPacket(port, list(original))
         return rxpacket, result, error
 
 
 def patient(exchange):
-    """Run a group exchange (sync/bulk read), once more if it timed out (see PatientPacketHandler)."""
-    result = exchange()
-    if result == sdk.COMM_RX_TIMEOUT:
+    """Run a group exchange (sync/bulk read), again while it times out (see PatientPacketHandler)."""
+    result, end = exchange(), time.monotonic() + PATIENCE_S
+    while result == sdk.COMM_RX_TIMEOUT and time.monotonic() < end:
         PatientPacketHandler.retries += 1
         result = exchange()
     return result
@@ -112,7 +116,7 @@ def fresh(request):
     yield
 
 
-def eventually(read, want, timeout_s: float = 3.0):
+def eventually(read, want, timeout_s: float = 30.0):
     """Poll ``read()`` until it returns ``want`` (the emulator runs in real time on a maybe-busy machine)."""
     deadline = time.monotonic() + timeout_s
     while (got := read()) != want and time.monotonic() < deadline:
@@ -235,31 +239,37 @@ def test_group_bulk_write_and_bulk_read(port, ph):
 
 
 # --- motion -------------------------------------------------------------------------------------------------
-def test_a_goal_moves_the_present_position_at_the_profile_velocity(port, ph):
+def test_a_goal_moves_the_present_position_at_the_profile_velocity(bus, port, ph):
     profile = 40  # 9.16 rev/min = 625 ticks/s
     speed = profile * 0.229 * 4096 / 60
     ok(*ph.write4ByteTxRx(port, 1, addr(Item.PROFILE_VELOCITY), profile))
     ok(*ph.write1ByteTxRx(port, 1, addr(Item.TORQUE_ENABLE), 1))
-    ok(*ph.write4ByteTxRx(port, 1, addr(Item.GOAL_POSITION), START_TICKS + 250))
+    target = START_TICKS + 250
     start = time.monotonic()
-    samples, velocities = [], []
-    while time.monotonic() - start < 3.0:  # 0.4 s of travel, and room for a busy machine
-        before = time.monotonic()
-        value, result, error = ph.read4ByteTxRx(port, 1, addr(Item.PRESENT_POSITION))
+    ok(*ph.write4ByteTxRx(port, 1, addr(Item.GOAL_POSITION), target))
+    # The profile's timing, step by step, is test_servo_emulator's (no wall clock there). Through the
+    # pty, on a machine that may stall either process for any time, only what no delay can change is
+    # asserted: Present Velocity read while the position is seen moving before and after it is the
+    # profile's speed; the horn never runs ahead of the profile (each emulator step moves it by the
+    # time since the last, so it is at most a step gap ahead of the time since the goal was sent);
+    # and it arrives, within a deadline only a frozen emulator misses.
+    ahead, moving_velocities = [], []
+    position = START_TICKS
+    while position != target:
+        assert time.monotonic() - start < 30, f"the servo did not arrive: at {position}, goal {target}"
+        velocity = ph.read4ByteTxRx(port, 1, addr(Item.PRESENT_VELOCITY))[0]
+        position, result, error = ph.read4ByteTxRx(port, 1, addr(Item.PRESENT_POSITION))
         ok(result, error)
-        samples.append(((before + time.monotonic()) / 2 - start, value))
-        if value == START_TICKS + 250:
-            break
-        velocities.append(ph.read4ByteTxRx(port, 1, addr(Item.PRESENT_VELOCITY))[0])
-        time.sleep(0.01)
-    assert samples[-1][1] == START_TICKS + 250
-    assert abs(statistics.median(velocities) - profile) <= 1  # Present Velocity reads the profile's speed
-    moving = [(t, x) for t, x in samples if START_TICKS + 10 < x < START_TICKS + 240]
-    assert len(moving) >= 5
-    # Theil-Sen: the median of pairwise slopes shrugs off a sample the machine delayed.
-    slopes = [(x1 - x0) / (t1 - t0) for i, (t0, x0) in enumerate(moving) for t1, x1 in moving[i + 3:]]
-    # 15 %: the emulator and this test share a loaded 2-core machine in CI (one flake seen at 10 %).
-    assert statistics.median(slopes) == pytest.approx(speed, rel=0.15)
+        since_s = time.monotonic() - start
+        if START_TICKS + 10 < position < target - 10 and ahead and ahead[-1][1] > START_TICKS:
+            moving_velocities.append(velocity)  # moving at a read before it and one after
+        ahead.append((since_s, position))
+        time.sleep(0.005)  # polling, not synchronisation: the position decides
+    step_gap_s = bus.stats()["max_step_gap_s"]
+    for since_s, position in ahead:
+        assert position - START_TICKS <= speed * (since_s + step_gap_s) + 1
+    if moving_velocities:  # none if the machine stalled through the whole 0.4 s of travel
+        assert statistics.median(moving_velocities) == pytest.approx(profile, abs=1)
     assert ph.read4ByteTxRx(port, 1, addr(Item.PRESENT_VELOCITY))[0] == 0
     assert ph.read1ByteTxRx(port, 1, addr(Item.MOVING))[0] == 0
 
@@ -267,7 +277,8 @@ def test_a_goal_moves_the_present_position_at_the_profile_velocity(port, ph):
 def test_torque_off_a_hand_moves_the_servo(bus, port, ph):
     bus.move_by_hand(2, 1234)
     assert ph.read4ByteTxRx(port, 2, addr(Item.PRESENT_POSITION))[0] == 1234
-    time.sleep(0.02)
+    steps = bus.stats()["steps"]
+    assert eventually(lambda: bus.stats()["steps"] >= steps + 20, True)  # the emulator's motion ran on
     assert ph.read4ByteTxRx(port, 2, addr(Item.PRESENT_POSITION))[0] == 1234
 
 
@@ -300,18 +311,23 @@ def test_a_vanished_servo_times_out_and_reappears_torque_off(bus, port, ph, stri
 
 
 def test_a_delayed_reply_past_the_sdk_timeout_is_a_timeout(bus, port, ph, strict):
-    bus.inject("delay_replies", 0.08, id=1)  # the SDK waits 34 ms for a read
+    # The SDK waits 34 ms for a read; 1 s, so that no deschedule of this process lets it see the reply.
+    bus.inject("delay_replies", 1.0, id=1)
+    sent = bus.stats()["bytes_out"]
     assert strict.read1ByteTxRx(port, 1, addr(Item.LED))[1] == sdk.COMM_RX_TIMEOUT
-    time.sleep(0.1)  # the late reply arrives; the SDK flushes it before its next packet
+    # The late reply (12 bytes) arrives; the SDK flushes it before its next packet.
+    assert eventually(lambda: bus.stats()["bytes_out"] >= sent + 12, True)
     ok(*ph.read1ByteTxRx(port, 1, addr(Item.LED))[1:])
 
 
 def test_a_stalled_half_packet_is_dropped_after_the_inter_byte_timeout(bus, port, ph):
     half = bytes([0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x07, 0x00, 0x02])  # a read, cut off
+    rejected = bus.stats()["rejected"]
     port.writePort(half)
-    time.sleep(0.01)
+    # Dropped once the inter-byte timeout passes with nothing more (a ping sent sooner would be
+    # read as the rest of it).
+    assert eventually(lambda: bus.stats()["rejected"] >= rejected + 1, True)
     ok(*ph.ping(port, 1)[1:])
-    assert bus.stats()["rejected"] >= 1
 
 
 def test_unknown_fault_and_servo(bus):
@@ -340,12 +356,13 @@ def test_wire_timing_answers_as_slowly_as_a_real_bus(bus):
     instant = _read_times_ms(bus.port)
     with VirtualBus({1: XM}, wire_timing=True, latency_ms=2.0) as slow:
         timed = _read_times_ms(slow.port)
-    # 14 + 15 bytes at 10 us, Return Delay Time 500 us, 2 ms latency. The fastest round trip is the
-    # model plus our overhead; a busy machine only ever adds to the others.
+    # 14 + 15 bytes at 10 us, Return Delay Time 500 us, 2 ms latency: no reply comes sooner, however
+    # busy the machine (which only ever adds). How close to the model the fastest comes is a speed,
+    # measured by tests/benchmarks/bench_bus.py; the model's due times, exactly, by the tests below.
     wire_ms = 29 * 0.01 + 0.5 + 2.0
-    assert min(instant) < wire_ms
-    assert wire_ms <= min(timed) < wire_ms + 1.0
+    assert wire_ms <= min(timed)
     assert statistics.median(timed) >= wire_ms
+    assert len(instant) == 30  # without wire timing the same reads answer (their speed: not asserted)
 
 
 def _wire_model(servos: dict[int, str], baud: int, latency_ms: float):
@@ -424,8 +441,7 @@ def test_wire_timing_a_sync_write_holds_the_wire_for_the_read_after_it():
     wire_ms = (14 + len(bytes(group.param)) + 14 + 15) * byte_ms + 0.5
     # The median, not the least: on a loaded machine a reply later than the SDK's timeout can be
     # taken for the answer to the next read, which then looks early.
-    assert wire_ms <= statistics.median(times)
-    assert min(times) < wire_ms + 3.0
+    assert wire_ms <= statistics.median(times)  # how close it comes: bench_bus.py, not a test
 
 
 # --- life cycle ---------------------------------------------------------------------------------------------
@@ -482,7 +498,7 @@ def test_cli_serves_until_stopped(how):
             process.send_signal(signal.SIGTERM)
         else:  # a terminal's Ctrl-C reaches the whole process group, the emulator process too
             os.killpg(process.pid, signal.SIGINT)
-        assert process.wait(10) == 0
+        assert process.wait(30) == 0
         assert "Traceback" not in process.stderr.read()
         with pytest.raises(ProcessLookupError):
             os.kill(emulator, 0)  # the emulator process went with it
@@ -545,31 +561,40 @@ def test_a_motion_that_cannot_reach_the_process_is_refused():
         VirtualBus({1: XM}, motion=lambda bank: None)
 
 
+@pytest.mark.slow
 def test_cli_fault_schedule_makes_a_servo_vanish(tmp_path):
-    """`puppetrig emulate RIG --fault vanish:2@T`: the servo answers, then stops answering at T."""
+    """`puppetrig emulate RIG --fault vanish:2@T`: the servo answers, then stops answering at T (said on
+    stderr as it happens: the test waits for that line, not for T)."""
+    import queue
     import subprocess
     import sys
+    import threading
     from pathlib import Path
 
     import dynamixel_sdk as sdk
 
     rig = Path(__file__).resolve().parents[2] / "configs" / "rigs" / "arm3.yaml"
     exe = Path(sys.executable).with_name("puppetrig")
-    proc = subprocess.Popen([exe, "emulate", str(rig), "--instant", "--fault", "vanish:2@1.0"],
+    # 5 s: the first ping has that long after the port is printed, on however busy a machine.
+    proc = subprocess.Popen([exe, "emulate", str(rig), "--instant", "--fault", "vanish:2@5"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in proc.stderr], daemon=True).start()
     try:
         port_path = proc.stdout.readline().strip()
         port = sdk.PortHandler(port_path)
         assert port.openPort() and port.setBaudRate(1_000_000)
         packets = sdk.PacketHandler(2.0)
         assert packets.ping(port, 2)[1] == sdk.COMM_SUCCESS
-        time.sleep(1.4)
+        while not (line := lines.get(timeout=30)).startswith("t="):
+            pass
+        assert line.strip() == "t=5 s: vanish 2"
         assert packets.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT
         assert packets.ping(port, 1)[1] == sdk.COMM_SUCCESS
         port.closePort()
     finally:
         proc.terminate()
-        proc.communicate(timeout=10)
+        proc.wait(timeout=30)
 
 
 def test_cli_fault_syntax_errors_are_one_line():
