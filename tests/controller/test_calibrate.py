@@ -533,6 +533,7 @@ def test_cli_ctrl_c_during_the_dry_run_leaves_on_stop_and_the_rig_unchanged(rig_
     made = []
     who = Puppeteer(bus, dry_run="")
     clock = CtrlCAt(150)  # 1.5 s of dry run
+    before = signal.getsignal(signal.SIGINT)  # default_int_handler, or SIG_IGN when started in the background
     code = run_calibrate(cli_args(rig_path), make_backend=make_tapped(bus, made), ask=who.ask, say=who.say,
                          clock=clock)
     assert clock.fired and code == 128 + signal.SIGINT, (code, who.lines)
@@ -540,7 +541,7 @@ def test_cli_ctrl_c_during_the_dry_run_leaves_on_stop_and_the_rig_unchanged(rig_
     assert rig_path.read_text() == text and not backup_path(rig_path).exists()
     assert made[1].stopped_with == "relax"
     assert [bus.servo(i).read(Item.TORQUE_ENABLE) for i in (1, 2, 3)] == [0, 0, 0]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # StopSignals restored it
+    assert signal.getsignal(signal.SIGINT) is before  # StopSignals restored what was there
     shoulder = goal_packets(made[1].wire)[1]
     assert_slow(shoulder, DRY_RUN_SPEED_FRACTION, SHOULDER_MAX_DPS, made[1].rig.dt)
     assert abs(true_deg(shoulder[-1]) - LEFT_AT_DEG) > 5  # it was on its way when Ctrl-C came
