@@ -26,8 +26,8 @@ from kinematics import ConfigError
 from kinematics.files import atomic_path
 
 __all__ = [
-    "WRITERS", "contact_sheet", "label", "side_by_side", "write_frames", "write_gif", "write_mp4", "write_npz",
-    "write_png",
+    "WRITERS", "contact_sheet", "label", "side_by_side", "time_decimals", "time_text", "write_frames", "write_gif",
+    "write_mp4", "write_npz", "write_png",
 ]
 
 
@@ -60,6 +60,18 @@ def label(image: np.ndarray, text: str, where: str = "top-left") -> np.ndarray:
     return np.asarray(im)
 
 
+def time_decimals(times: Sequence[float]) -> int:
+    """Decimals that tell ``times`` apart in their labels: 2 (a frame at 60 fps is 0.017 s), 3 where two
+    distinct times are closer than 0.01 s (a sheet at chosen moments may be)."""
+    gaps = np.diff(np.unique(np.round(np.asarray(times, dtype=np.float64), 9)))
+    return 3 if gaps.size and gaps.min() < 0.01 else 2
+
+
+def time_text(t: float, decimals: int = 2) -> str:
+    """A frame's show-time label, e.g. ``t = 3.10 s``."""
+    return f"t = {t:.{decimals}f} s"
+
+
 def side_by_side(images: Sequence[np.ndarray], labels: Sequence[str] | None = None) -> np.ndarray:
     """Panels ``(H, W_i, 3)`` left to right in one ``(H, sum W_i, 3)`` image, each with its label."""
     if labels is not None:
@@ -70,18 +82,19 @@ def side_by_side(images: Sequence[np.ndarray], labels: Sequence[str] | None = No
 def contact_sheet(frames: Sequence[np.ndarray], times: Sequence[float], columns: int | None = None,
                   pad_px: int = 4) -> np.ndarray:
     """A grid of frames ``(H, W, 3)`` (row by row, ``columns`` default ceil(sqrt(N))), each labelled
-    with its show time, on a dark background with ``pad_px`` between cells."""
+    with its show time (:func:`time_text`, bottom left), on a dark background with ``pad_px`` between cells."""
     n = len(frames)
     if n == 0 or len(times) != n:
         raise ValueError(f"frames and times: expected the same positive count, got {n} and {len(times)}")
     columns = columns or math.ceil(math.sqrt(n))
     rows = math.ceil(n / columns)
     h, w = frames[0].shape[:2]
+    decimals = time_decimals(times)
     sheet = np.full((rows * h + (rows + 1) * pad_px, columns * w + (columns + 1) * pad_px, 3), 24, dtype=np.uint8)
     for i, (frame, t) in enumerate(zip(frames, times)):
         r, c = divmod(i, columns)
         y, x = pad_px + r * (h + pad_px), pad_px + c * (w + pad_px)
-        sheet[y:y + h, x:x + w] = label(frame, f"t = {t:.2f} s", where="bottom-left")
+        sheet[y:y + h, x:x + w] = label(frame, time_text(t, decimals), where="bottom-left")
     return sheet
 
 

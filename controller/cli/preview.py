@@ -1,10 +1,14 @@
 """`puppetrig preview SHOW` (pictures and exports of the skinned shell) and `puppetrig weights RIG`.
 
 The output's suffix picks what `preview` writes:
-  .png   one frame (at --at T, default the middle of the show), or with --sheet N a contact sheet
-         of N frames evenly spaced from the show's start to its end, each labelled with its time
-  .gif   the whole show at --fps (Pillow merges runs of identical frames, keeping their time)
+  .png   one frame (at --at T, default the middle of the show), or a contact sheet: --sheet N frames
+         evenly spaced from the show's start to its end, --sheet-times 3.0,3.1,3.2 at those moments,
+         or --sheet-range 9.8:11.2:8 (START:END:COUNT, evenly, both ends included)
+  .gif   the whole show at --fps
   .mp4   the whole show at --fps, H.264, with the show's `audio:` muxed in (AAC, from the first frame)
+         Every frame of a .png, .gif, .mp4 and of a sheet carries its show time ("t = 3.10 s", bottom
+         left). --curves adds under each .png / .gif / .mp4 frame a strip of the moving joints' curves
+         (degrees against show time, on one axis) with a playhead at the frame's time.
   .npz   no rendering: vertices (F, V, 3) float32, the deformed shell; times (F,) s; faces (n, 3)
          int32; angles (F, J) rad; joint_names; method (and with --compare: compare_vertices,
          compare_method); the whole show at --fps, or one frame with --at
@@ -50,6 +54,14 @@ def add_preview_parser(sub) -> None:
     preview.add_argument("--at", type=float, metavar="T", help="show time of a .png or .npz frame, s "
                                                                  "(default: the middle of the show)")
     preview.add_argument("--sheet", type=int, metavar="N", help="with a .png: a contact sheet of N frames")
+    preview.add_argument("--sheet-times", metavar="T,T,...",
+                         help="with a .png: a contact sheet at these show times, s (e.g. 3.0,3.1,3.2)")
+    preview.add_argument("--sheet-range", metavar="START:END:COUNT",
+                         help="with a .png: a contact sheet of COUNT frames evenly from START to END s, both "
+                              "included (e.g. 9.8:11.2:8)")
+    preview.add_argument("--curves", action="store_true",
+                         help="under each .png / .gif / .mp4 frame: the moving joints' curves (deg against show "
+                              "time) with a playhead at the frame's time")
     preview.add_argument("--fps", type=float, default=None,
                          help=f"frames per second of .gif, .mp4, .npz and --report (default {DEFAULT_FPS:g}); "
                               "samples per second of .glb / .gltf (default: the rig's control rate)")
@@ -120,30 +132,26 @@ def frame_times(duration: float, fps: float):
 
 
 def _times(args, show, suffix: str):
-    """Frame times of this run, after checking --at, --sheet and --fps against the output."""
+    """Frame times of this run, after checking --at, the sheet options, --curves and --fps against the output."""
     import numpy as np
 
     from kinematics import ConfigError
 
     if not (math.isfinite(args.fps) and args.fps > 0):
         raise ConfigError([f"--fps: {args.fps:g} must be a positive number"])
-    if args.sheet is not None:
-        if suffix != ".png":
-            raise ConfigError([f"--sheet: a contact sheet is a .png, not {suffix}"])
-        if args.sheet < 1:
-            raise ConfigError([f"--sheet: {args.sheet} must be 1 or more frames"])
-        if args.at is not None:
-            raise ConfigError(["--at: a contact sheet spans the whole show; give --at or --sheet, not both"])
+    sheet = _sheet_times(args, show, suffix)
+    if args.curves and suffix not in (".png", ".gif", ".mp4"):
+        raise ConfigError([f"--curves: a strip under the pictures of a .png, .gif or .mp4, not of a {suffix}"])
+    if args.curves and sheet is not None:
+        raise ConfigError([f"--curves: a strip under one picture (a .png frame, .gif or .mp4), not under a "
+                           f"contact sheet; drop --curves or {_sheet_flag(args)}"])
+    if sheet is not None:
+        return sheet
     if args.at is not None:
         if suffix not in (".png", ".npz"):
             raise ConfigError([f"--at: picks one frame of a .png or .npz; a {suffix} covers the whole show"])
-        if not (math.isfinite(args.at) and -1e-9 <= args.at <= show.duration + 1e-9):
-            raise ConfigError([f"--at: {args.at:g} s is outside the show {show.name!r}, which runs 0 .. "
-                               f"{show.duration:g} s"])
-        return np.array([min(max(args.at, 0.0), show.duration)])
+        return np.array([_in_show("--at", args.at, show)])
     if suffix == ".png":
-        if args.sheet is not None:
-            return np.linspace(0.0, show.duration, args.sheet) if args.sheet > 1 else np.array([0.5 * show.duration])
         return np.array([0.5 * show.duration])
     times = frame_times(show.duration, args.fps)
     if len(times) > MAX_FRAMES:
@@ -152,11 +160,92 @@ def _times(args, show, suffix: str):
     return times
 
 
+SHEET_FLAGS = (("--sheet", "sheet"), ("--sheet-times", "sheet_times"), ("--sheet-range", "sheet_range"))
+
+
+def _sheet_flag(args) -> str | None:
+    given = [flag for flag, attr in SHEET_FLAGS if getattr(args, attr, None) is not None]
+    return given[0] if given else None
+
+
+def _sheet_times(args, show, suffix: str):
+    """The show times of a contact sheet's tiles, in order, or None when no sheet option is given."""
+    import numpy as np
+
+    from kinematics import ConfigError
+
+    given = [flag for flag, attr in SHEET_FLAGS if getattr(args, attr, None) is not None]
+    if not given:
+        return None
+    flag = given[0]
+    if len(given) > 1:
+        raise ConfigError([f"{given[1]}: not with {flag}: a contact sheet takes one of --sheet N, "
+                           f"--sheet-times T,T,... or --sheet-range START:END:COUNT"])
+    if suffix != ".png":
+        raise ConfigError([f"{flag}: a contact sheet is a .png, not {suffix}"])
+    if args.at is not None:
+        raise ConfigError([f"--at: picks one frame; a contact sheet has its own times; give --at or {flag}, "
+                           f"not both"])
+    if flag == "--sheet":
+        if args.sheet < 1:
+            raise ConfigError([f"--sheet: {args.sheet} must be 1 or more frames"])
+        return np.linspace(0.0, show.duration, args.sheet) if args.sheet > 1 else np.array([0.5 * show.duration])
+    if flag == "--sheet-times":
+        return np.array([_in_show(flag, t, show) for t in _numbers(flag, args.sheet_times.split(","),
+                                                                   "show times in s separated by commas, "
+                                                                   "e.g. 3.0,3.1,3.2")])
+    return _sheet_range(args.sheet_range, show)
+
+
+def _numbers(flag: str, items, allowed: str) -> list[float]:
+    from kinematics import ConfigError
+
+    values = []
+    for item in items:
+        try:
+            value = float(item)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise ConfigError([f"{flag}: {item.strip()!r} is not a number; give {allowed}"])
+        values.append(value)
+    return values
+
+
+def _sheet_range(text: str, show):
+    """``START:END:COUNT`` as COUNT times from START to END s, both included."""
+    import numpy as np
+
+    from kinematics import ConfigError
+
+    allowed = "START:END:COUNT (show times in s, START before END, COUNT a whole number >= 2), e.g. 9.8:11.2:8"
+    parts = text.split(":")
+    if len(parts) != 3:
+        raise ConfigError([f"--sheet-range: {text!r} is not {allowed}"])
+    start, end = (_in_show("--sheet-range", t, show) for t in _numbers("--sheet-range", parts[:2], allowed))
+    if not re.fullmatch(r"\s*\d+\s*", parts[2]) or int(parts[2]) < 2:
+        raise ConfigError([f"--sheet-range: COUNT {parts[2].strip()!r} is not a whole number >= 2; give {allowed}"])
+    if not start < end:
+        raise ConfigError([f"--sheet-range: START {start:g} s is not before END {end:g} s; give {allowed}"])
+    return np.linspace(start, end, int(parts[2]))
+
+
+def _in_show(flag: str, t: float, show) -> float:
+    """``t`` clamped onto the show's 0 .. duration, once it is found inside it (to within rounding)."""
+    from kinematics import ConfigError
+
+    if not (math.isfinite(t) and -1e-9 <= t <= show.duration + 1e-9):
+        raise ConfigError([f"{flag}: {t:g} s is outside the show {show.name!r}, which runs 0 .. "
+                           f"{show.duration:g} s"])
+    return min(max(t, 0.0), show.duration)
+
+
 # --------------------------------------------------------------------------- preview
 
 
 def cmd_preview(args) -> int:
     from kinematics import ConfigError
+    from skin_preview.curves import strip_height
     from skin_preview.shell import shell_for
 
     from controller.cli.shows import load_show_for_cli as load_show
@@ -186,10 +275,12 @@ def cmd_preview(args) -> int:
         _write_npz(out, rig, shell, times, angles, methods)
         what = f"{len(times)} frames x {shell.n_vertices} vertices"
     else:
-        count = _render(args, out, suffix, rig, shell, times, angles, methods, width, height, sound)
+        count = _render(args, out, suffix, show, shell, times, angles, methods, width, height, sound)
         elapsed = time.perf_counter() - started
         panel = f"{width * len(methods)}x{height}"
-        what = (f"{'contact sheet of ' if args.sheet else ''}{count} frame{'s' if count != 1 else ''}, "
+        if args.curves:
+            panel += f" + a {strip_height(height)} px curve strip"
+        what = (f"{'contact sheet of ' if _sheet_flag(args) else ''}{count} frame{'s' if count != 1 else ''}, "
                 f"{panel}, in {elapsed:.1f} s")
     print(f"wrote {out}: {what}, {' | '.join(methods)} skinning of {shell.n_vertices} vertices"
           + (f", with {show.audio.path.name} ({sound[0].shape[1]} ch, {sound[1]} Hz)" if sound else ""))
@@ -209,6 +300,9 @@ def _export_gltf(args, out: Path) -> int:
 
     for flag, value, why in (("--at", args.at, "a glTF animation spans the whole show"),
                              ("--sheet", args.sheet, "a contact sheet is a .png"),
+                             ("--sheet-times", args.sheet_times, "a contact sheet is a .png"),
+                             ("--sheet-range", args.sheet_range, "a contact sheet is a .png"),
+                             ("--curves", args.curves or None, "the curve strip goes under a .png, .gif or .mp4"),
                              ("--compare", args.compare, "a glTF file holds one skin, which the viewer skins")):
         if value is not None:
             raise ConfigError([f"{flag}: not with {out.suffix}: {why}"])
@@ -261,27 +355,40 @@ def _soundtrack(show, suffix: str, n_frames: int, fps: float):
     return track.render(0, round(n_frames / fps * track.rate)), track.rate
 
 
-def _render(args, out, suffix, rig, shell, times, angles, methods, width, height, sound=None) -> int:
+def _render(args, out, suffix, show, shell, times, angles, methods, width, height, sound=None) -> int:
     from kinematics import ConfigError
     from skin_preview.images import contact_sheet, write_frames, write_png
     from skin_preview.render import RenderOptions, render_frames
 
     options = RenderOptions(width=width, height=height, skeleton=args.skeleton)
     progress = _Progress(len(times), out.name, disable=args.quiet or len(times) < 2)
-    frames = render_frames(rig, shell, angles, methods, options, on_frame=progress.advance)
+    frames = render_frames(show.rig, shell, angles, methods, options, on_frame=progress.advance)
     try:
         with progress:
-            if suffix == ".png" and args.sheet is None:
-                write_png(out, next(frames))
-                return 1
-            if suffix == ".png":
-                write_png(out, contact_sheet(list(frames), times))
+            if suffix == ".png" and _sheet_flag(args):
+                write_png(out, contact_sheet(list(frames), times))  # the sheet labels each tile with its time
                 return len(times)
-            return write_frames(out, frames, args.fps, audio=sound)
+            timed = _timed(frames, times, show, width * len(methods), height, args.curves)
+            if suffix == ".png":
+                write_png(out, next(timed))
+                return 1
+            return write_frames(out, timed, args.fps, audio=sound)
     except RuntimeError as exc:  # no offscreen GL: one line, and the way out
         raise ConfigError([f"preview: {exc}; or write the deformed shell with --out FILE.npz"]) from None
     finally:
         frames.close()
+
+
+def _timed(frames, times, show, width: int, height: int, curves: bool):
+    """Each frame with its show time drawn in (bottom left) and, with ``curves``, the curve strip under it."""
+    from skin_preview.curves import CurveStrip, strip_height
+    from skin_preview.images import label, time_decimals, time_text
+
+    strip = CurveStrip(show.sample, show.duration, show.rig.joint_names, width, strip_height(height)) if curves else None
+    decimals = time_decimals(times)
+    for frame, t in zip(frames, times):
+        frame = label(frame, time_text(float(t), decimals), where="bottom-left")
+        yield strip.under(frame, float(t)) if strip is not None else frame
 
 
 def _report(show, shell, args) -> None:
