@@ -29,6 +29,17 @@ Options, per caller:
   (a key RDP might not have kept). Curves that short are thinned exactly as RDP does. Teach uses
   :data:`BALANCE_MIN_SAMPLES`; the glTF code none (its clips are seconds long, and their keys stay RDP's).
 
+Cubic keys
+----------
+:func:`thin_cubic` keeps samples as ``cubic`` keys (:mod:`controller.interpolate`'s CUBIC: monotone
+Hermite with Fritsch-Carlson slopes over all keys, so a key moves its neighbours' segments too, and no
+chord bound holds). So the keys are verified, not trusted, as :mod:`controller.audio.jaw_keys` does:
+start from the ends and the curve's turning points (a monotone cubic never passes a key, so a peak
+needs one; those where RDP's linear keys turn, so noise under the tolerance seeds none), play the keys back at every sample, and add, in every segment that leaves the tolerance,
+its worst sample; until none does. It ends: keys are only added, and with every sample a key the
+error at the samples is the keys' own rounding. ``key_t`` / ``key_y`` are the keys as they will be
+written (rounded); the error is always measured against the unrounded curve.
+
 How: all segments are split together, level by level, so there is no recursion and each level is a
 few numpy passes over the samples still in doubt (no Python loop over samples or segments).
 """
@@ -39,7 +50,7 @@ import math
 
 import numpy as np
 
-__all__ = ["BALANCE_MIN_SAMPLES", "thin"]
+__all__ = ["BALANCE_MIN_SAMPLES", "thin", "thin_cubic"]
 
 #: Teach's balance rule: a segment longer than this (2.56 s at 100 Hz) must shrink by a quarter each
 #: level, so a periodic take does not cost a numpy pass per few samples; shorter ones are split exactly
@@ -128,3 +139,50 @@ def _children(bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     flat, row = bounds[valid], np.nonzero(valid)[0]
     same = row[1:] == row[:-1]
     return flat[:-1][same], flat[1:][same]
+
+
+def thin_cubic(t, y, tolerance: float, *, key_t=None, key_y=None, keep=None) -> np.ndarray:
+    """Indices (K,) int64 of the samples kept as cubic keys: played back as ``cubic`` keys
+    ``(key_t[idx], key_y[idx])`` (default ``t``, ``y``: the values the file will hold, e.g. rounded;
+    ``key_t`` strictly increasing) they stay within `tolerance` of ``y`` at every ``t`` (module
+    docstring), or every sample is a key. Sorted, with 0 and N - 1 (empty for N = 0)."""
+    from controller.interpolate import Interp, Track, sample
+
+    t = np.asarray(t, dtype=np.float64)
+    v = np.asarray(y, dtype=np.float64)
+    kt = t if key_t is None else np.asarray(key_t, dtype=np.float64)
+    kv = v if key_y is None else np.asarray(key_y, dtype=np.float64)
+    if t.ndim != 1 or v.shape != t.shape or kt.shape != t.shape or kv.shape != t.shape:
+        raise ValueError(f"t, y, key_t, key_y: expected (N,) arrays, got {t.shape}, {v.shape}, {kt.shape}, {kv.shape}")
+    n = t.size
+    if n < 3:
+        return np.arange(n, dtype=np.int64)
+    kept = np.zeros(n, dtype=bool) if keep is None else np.array(keep, dtype=bool)
+    kept[[0, -1]] = True
+    # a monotone cubic never passes its keys: seed the curve's peaks and troughs, as RDP's linear keys within
+    # the tolerance see them (so noise below the tolerance seeds none)
+    kept[_peaks(v, thin(t, v, tolerance))] = True
+    while True:
+        idx = np.flatnonzero(kept)
+        err = np.abs(sample(Track.from_keys(kt[idx], kv[idx], Interp.CUBIC), t) - v)
+        seg = np.clip(np.searchsorted(idx, np.arange(n), side="right") - 1, 0, len(idx) - 2)
+        bad = (err > tolerance) & ~kept
+        if not bad.any():
+            return idx
+        # each segment's worst sample that is not a key yet
+        order = np.lexsort((-err, seg))
+        order = order[bad[order]]
+        first = order[np.r_[True, seg[order][1:] != seg[order][:-1]]]
+        kept[first] = True
+
+
+def _peaks(v: np.ndarray, rdp: np.ndarray) -> np.ndarray:
+    """Samples at the curve's peaks and troughs that RDP's linear keys `rdp` turn at: each turning key's
+    most extreme sample between its neighbour keys (RDP keeps a sample near a flat peak, not always on it)."""
+    d = np.sign(np.diff(v[rdp]))
+    turn = np.flatnonzero(d[1:] != d[:-1]) + 1  # positions in rdp
+    out = np.empty(turn.size, dtype=np.int64)
+    for n, k in enumerate(turn):  # one slice per peak, not per sample
+        window = v[rdp[k - 1]:rdp[k + 1] + 1]
+        out[n] = rdp[k - 1] + int(np.argmax(window) if d[k - 1] > 0 else np.argmin(window))
+    return out

@@ -14,7 +14,8 @@ def add_import_parser(sub) -> None:
 
     imp = sub.add_parser(
         "import", help="import a skinned glTF model (.glb / .gltf) as a rig, shell mesh, weights and shows",
-        description="Read a glTF 2.0 model with exactly one skin (one armature): every skin joint becomes a bone "
+        description="Read a glTF 2.0 model skinned to one armature (several meshes bound to it, such as body, eyes "
+                    "and clothes, become one shell): every skin joint becomes a bone "
                     "(frame = the joint's rest frame with its axes relabelled so that the tangent runs along the "
                     "bone, toward its child: +y for Blender's bones), the joints named in --map get a hinge and a "
                     "servo, the others are fixed. Writes DIR/NAME.yaml (the rig), DIR/NAME.ply (the shell in the "
@@ -22,7 +23,8 @@ def add_import_parser(sub) -> None:
                     "clip. "
                     "A mapped joint's angle is its rotation's twist about the mapped axis; what the hinge cannot "
                     "do (the swing) is reported per clip and joint. Shows keep the clip's own keys where they "
-                    "are exact (STEP, or LINEAR about the axis alone), else linear keys within --tolerance-deg. "
+                    "are exact (STEP, or LINEAR about the axis alone) and not twice the keys a fit needs, else linear or cubic "
+                    "keys (the fewer) within --tolerance-deg; times rounded to 0.1 ms, degrees to 0.01. "
                     "A range_deg in the map is kept and the shows clamped to it (with a warning); without one "
                     "the import proposes a range from the clips, within the servo's travel. glTF is +Y up; "
                     "rigs, the simulation and previews are +Z up, so the model is turned +90 deg about x, "
@@ -32,14 +34,17 @@ def add_import_parser(sub) -> None:
                      help="servo mapping YAML: joints: {<glTF joint>: {name, axis, range_deg (optional), "
                           "max_speed_dps, max_accel_dps2, servo: {id, model}}} (default: no joints, every bone "
                           "fixed). axis: x, y, z, -x, -y or -z, the glTF joint's own local axes (Blender's "
-                          "bone-local X, Y, Z; Blender's +Y runs along the bone); or tangent, normal, binormal, "
+                          "bone-local X, Y, Z; Blender's +Y runs along the bone); or tangent, normal, binormal "
+                          "(or -tangent, -normal, -binormal), "
                           "the imported bone's frame (tangent along the bone, so a tangent hinge is a twist; "
                           "normal the local axis after it, x -> y -> z -> x; binormal = tangent x normal; the "
                           "rig file's header lists them per bone); or [x, y, z] in the glTF joint's local "
                           "frame. The rig file gets the same axis in its bone frame")
     imp.add_argument("--out", required=True, metavar="DIR",
                      help="folder to write the rig, mesh, weights and shows into")
-    imp.add_argument("--name", help="rig and file name (default: the mapping's `name`, else the model's stem)")
+    imp.add_argument("--name", help="rig and file name (default: the mapping's `name`, else the armature's: "
+                                    "the root joint's parent node, the skin's skeleton or the root joint; else "
+                                    "the model's stem)")
     imp.add_argument("--tolerance-deg", type=float, default=TOLERANCE_DEG, metavar="DEG",
                      help="a sampled show stays within DEG of the clip's angle at every control tick "
                           f"(default {TOLERANCE_DEG:g})")

@@ -15,8 +15,9 @@ Data form
   joint's local frame; and
   :func:`joint_curves`: its angle ``(T, M)`` radians about its axis and the angle the projection
   lost ``(T, M)`` radians. Quaternions here are ours, **(w, x, y, z)** (:mod:`kinematics.quat`).
-- :func:`track_keys`: a joint's curve on a sample grid -> a :class:`ShowTrack` of show keys, thinned
-  by :func:`controller.thinning.thin` (exact RDP) where the clip's own keys do not fit.
+- :func:`track_keys`: a joint's curve on a sample grid -> a :class:`ShowTrack` of show keys, rounded
+  and fitted as linear or cubic keys (:mod:`controller.gltf.tidy`) where the clip's own keys do not
+  fit, or a fit needs half as many.
 
 Conventions
 -----------
@@ -86,6 +87,8 @@ INTERPOLATIONS = ("STEP", "LINEAR", "CUBICSPLINE")
 #: in-betweening is within this of it at every sample, degrees. glTF stores quaternions as float32
 #: (rounding ~6e-8), which puts ~1e-5 deg of noise on an angle; a servo tick is 0.088 deg.
 EXACT_TOLERANCE_DEG = 1e-4
+#: Of it, what rounding the clip's own keys' times may cost (controller.gltf.tidy.exact_keys_rounded).
+EXACT_BUDGET_DEG = 0.25 * EXACT_TOLERANCE_DEG
 #: Frames whose ``RᵀR`` is this close to the identity are taken as rotations without a polar
 #: decomposition: a rotation built from a float64-normalized quaternion is orthonormal to ~1e-16.
 ORTHONORMAL_SKIP = 1e-10
@@ -332,30 +335,36 @@ class ShowTrack:
     joint: str
     times: np.ndarray
     degrees: np.ndarray
-    interp: str  # "step" | "linear"
+    interp: str  # "step" | "linear" | "cubic"
     from_clip: bool  # True: the clip's own keys, exact; False: sampled and thinned
     clip_keys: int = 0  # keys of the joint's rotation channel (from_clip: of which `times` are kept)
 
 
 def track_keys(joint: str, grid: np.ndarray, curve_deg: np.ndarray, clip_keys,
                tolerance_deg: float) -> ShowTrack | None:
-    """Show keys of one joint's angle curve ``curve_deg (G,)`` on the sample times ``grid (G,)``.
+    """Show keys of one joint's angle curve ``curve_deg (G,)`` on the sample times ``grid (G,)``, rounded
+    as the show file writes them (:mod:`controller.gltf.tidy`).
 
     ``clip_keys`` is ``(times (K,), "STEP" | "LINEAR" | "CUBICSPLINE")`` of the joint's own rotation
     channel, or None. Its keys are kept as step / linear keys where those reproduce the curve within
     EXACT_TOLERANCE_DEG at every sample, less the keys that change nothing (a step to the same value,
-    a linear key on the line through its neighbours, within half that). Otherwise the curve becomes
-    linear keys within ``tolerance_deg`` at every sample (:func:`controller.thinning.thin`). None when
-    the joint does not move (it then holds its rest angle, 0).
+    a linear key on the line through its neighbours, within half that); linear ones only while a fit
+    within ``tolerance_deg`` (:func:`controller.gltf.tidy.fitted_keys`: linear or cubic keys) does not
+    halve them (a show exported as a key every sample comes back as its few keys). Otherwise the
+    curve becomes that fit. None when the joint does not move (it then holds its rest angle, 0).
     """
+    from controller.gltf.tidy import exact_keys_rounded, fitted_keys
+
     if np.max(np.abs(curve_deg), initial=0.0) <= EXACT_TOLERANCE_DEG:
         return None
     key_times, kind = clip_keys if clip_keys is not None else (np.zeros(0), None)
     exact = _exact_keys(grid, curve_deg, key_times, kind) if kind in ("STEP", "LINEAR") else None
-    if exact is not None:
-        return ShowTrack(joint, *exact, kind.lower(), True, len(key_times))
-    idx = thin(grid, curve_deg, tolerance_deg)
-    return ShowTrack(joint, grid[idx], curve_deg[idx], "linear", False, len(key_times))
+    if exact is not None and kind == "STEP":  # a jump: no fit between samples would keep it
+        return ShowTrack(joint, *exact_keys_rounded(*exact, EXACT_BUDGET_DEG), "step", True, len(key_times))
+    times, degrees, interp = fitted_keys(grid, curve_deg, tolerance_deg)
+    if exact is not None and len(exact[0]) <= 2 * len(times):
+        return ShowTrack(joint, *exact_keys_rounded(*exact, EXACT_BUDGET_DEG), "linear", True, len(key_times))
+    return ShowTrack(joint, times, degrees, interp, False, len(key_times))
 
 
 def _exact_keys(grid, curve_deg, key_times, kind):

@@ -27,7 +27,8 @@ Animation (the maths is in :mod:`controller.gltf.anim`)
 - Show keys: the clip's own keys (``step`` or ``linear``) where they reproduce the angle within
   ``EXACT_TOLERANCE_DEG`` at every sample (a STEP channel, or a LINEAR one about the mapped axis
   alone: slerp about one axis is linear in angle), less those that change nothing; otherwise
-  linear keys thinned from the samples (Ramer-Douglas-Peucker, :func:`controller.thinning.thin`) to
+  linear or cubic keys, whichever are fewer, thinned from the samples and rounded
+  (:mod:`controller.gltf.tidy`; the clip's own LINEAR keys give way where that halves them) to
   within ``tolerance_deg`` at every sample. Each show lasts as long as its clip; it is measured against the clip at the
   control ticks (``JointReport.error_deg``).
 - Ranges: a ``range_deg`` written in the mapping is the puppeteer's limit for the mechanism and is
@@ -77,7 +78,7 @@ class JointReport:
     joint: str
     keys: int  # 0: no track, the joint holds rest
     clip_keys: int  # keys of the joint's own rotation channel in the clip (0: none)
-    interp: str | None  # "step" | "linear" | None
+    interp: str | None  # "step" | "linear" | "cubic" | None
     from_clip: bool  # the clip's own keys, exact
     lost_deg: float  # largest angle the projection onto the axis lost (the swing)
     lost_at_s: float
@@ -94,7 +95,7 @@ class JointReport:
             what = f"{self.keys} {self.interp} keys, the clip's own" + (
                 f" (of {self.clip_keys}; the others changed nothing)" if self.keys < self.clip_keys else "")
         else:
-            what = (f"{self.keys} linear keys sampled at {rate_hz:g} Hz within {tolerance_deg:g} deg "
+            what = (f"{self.keys} {self.interp} keys sampled at {rate_hz:g} Hz within {tolerance_deg:g} deg "
                     f"(largest error {self.error_deg:.3f} deg)")
         lost = f"lost up to {self.lost_deg:.2f} deg off-axis" + (
             f" (at {self.lost_at_s:.2f} s)" if self.lost_deg >= 0.005 else "")
@@ -190,8 +191,9 @@ def clip_curves(gltf, clips, targets, rate_hz: float, root: np.ndarray) -> list[
     return out
 
 
-def motion_warnings(gltf, curves: list[ClipCurves], targets, path: Path, map_name: str) -> list[str]:
-    """Warnings for what a clip does that the rig cannot: turn unmapped bones, translate or scale."""
+def motion_warnings(gltf, curves: list[ClipCurves], targets, path: Path, map_name: str | None) -> list[str]:
+    """Warnings for what a clip does that the rig cannot: turn unmapped bones, translate or scale
+    (`map_name` None: no mapping was given)."""
     from controller.gltf.anim import sample_channel
 
     out = []
@@ -202,8 +204,13 @@ def motion_warnings(gltf, curves: list[ClipCurves], targets, path: Path, map_nam
         turned = [(n, d) for n, d in turned if d > UNMAPPED_TURN_DEG]
         if turned:
             listed = ", ".join(f"{n} ({d:.1f} deg)" for n, d in turned)
-            out.append(f"{clip}: bones {listed} turn but are not in {map_name}; the show leaves them at rest "
-                       "(map them to servos to play them)")
+            if map_name is None:  # no mapping at all: every bone is fixed, and no show is written
+                out.append(f"{clip}: bones {listed} turn, but without --map every bone is fixed and the clip "
+                           "plays nothing; write a servo mapping (joints: {<glTF joint>: {name, axis, servo}}, "
+                           "see `puppetrig import --help`) and import again with --map MAP")
+            else:
+                out.append(f"{clip}: bones {listed} turn but are not in {map_name}; the show leaves them at rest "
+                           "(map them to servos to play them)")
         for _, ch in cc.channels:
             if ch.path == "rotation":
                 continue
@@ -353,7 +360,7 @@ def show_text(clip, path: Path, rig_file: str, tracks, reports, rate_hz: float, 
 
 
 def track_degrees(track, t: np.ndarray) -> np.ndarray:
-    """A ShowTrack's value at times t (T,), as the show in-betweens it (step holds, linear, held at the ends)."""
-    if track.interp == "step":
-        return track.degrees[np.clip(np.searchsorted(track.times, t, side="right") - 1, 0, None)]
-    return np.interp(t, track.times, track.degrees)
+    """A ShowTrack's value at times t (T,), as the show in-betweens it (step holds, linear, cubic, held at the ends)."""
+    from controller.gltf.tidy import played
+
+    return played(track.times, track.degrees, track.interp, t)

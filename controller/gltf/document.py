@@ -12,7 +12,8 @@ Data form
   (x, y, z, w), scale ``(3,)``), :func:`node_parents` ``(N,)`` (-1 for a scene root) and
   :func:`world_matrices` ``(N, 4, 4)``, the hierarchy's products with an optional ``(4, 4)`` at the
   scene roots (the import's +Y up -> +Z up turn, :mod:`controller.gltf.frames`).
-- :func:`read_mesh`: the skinned primitives concatenated: positions ``(V, 3)``, normals ``(V, 3)`` or
+- :func:`the_skins`: the skins bound to meshes, all over one skeleton (else refused);
+  :func:`read_mesh`: one skin's primitives concatenated: positions ``(V, 3)``, normals ``(V, 3)`` or
   None, faces ``(F, 3)``, skin-joint indices ``(V, K)`` and weights ``(V, K)`` (JOINTS_0/WEIGHTS_0, and _1).
 - :func:`read_clips`: every animation as a :class:`controller.gltf.anim.Clip` (morph-target
   ``weights`` left out).
@@ -205,15 +206,61 @@ def node_trs(node) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 # --------------------------------------------------------------------------- the skin and its mesh
 
-def the_skin(gltf, path: Path) -> int:
+def the_skins(gltf, path: Path) -> list[int]:
+    """The skins the import merges into one shell: those a mesh node uses (Blender writes one per mesh
+    bound to the armature: body, eyes, clothes), all over the same joints (the first one's order is
+    the rig's). Skins over different skeletons are refused, naming a mesh and skin of each."""
     skins = gltf.skins or []
-    if len(skins) != 1:
-        what = "no skin (an unrigged mesh)" if not skins else f"{len(skins)} skins"
-        raise ConfigError([f"{path.name}: skins: the model has {what}; puppetrig imports exactly one skinned "
-                           "mesh: parent the mesh to one armature in Blender and export with skinning on"])
-    if not skins[0].joints:
-        raise ConfigError([f"{path.name}: skins[0].joints: the skin has no joints"])
-    return 0
+    if not skins:
+        raise ConfigError([f"{path.name}: skins: the model has no skin (an unrigged mesh); parent the mesh to "
+                           "an armature in Blender and export with skinning on"])
+    used = sorted({nd.skin for nd in gltf.nodes or [] if nd.skin is not None and nd.mesh is not None})
+    if any(not 0 <= s < len(skins) for s in used):
+        fail(path, "nodes", "a node's skin is not in skins")
+    used = used or [0]  # no mesh uses a skin: read_mesh says so
+    for s in used:
+        if not skins[s].joints:
+            raise ConfigError([f"{path.name}: skins[{s}].joints: the skin has no joints"])
+    first = set(skins[used[0]].joints)
+    other = next((s for s in used if set(skins[s].joints) != first), None)
+    if other is not None:
+        raise ConfigError([f"{path.name}: skins: {skin_label(gltf, used[0])} and {skin_label(gltf, other)} "
+                           "are bound to different skeletons (their joints differ); puppetrig imports one "
+                           "armature: bind every mesh to the same armature in Blender (or export one)"])
+    return used
+
+
+def skin_label(gltf, s: int) -> str:
+    """``mesh 'Body' (skin 'Armature', skins[0])``: how a message names a skin and a mesh bound to it."""
+    meshes = [nd for nd in gltf.nodes or [] if nd.skin == s and nd.mesh is not None]
+    mesh = (gltf.meshes[meshes[0].mesh].name or meshes[0].name or f"meshes[{meshes[0].mesh}]") if meshes else "-"
+    return f"mesh {mesh!r} (skin {gltf.skins[s].name or '(unnamed)'!r}, skins[{s}])"
+
+
+def armature_name(gltf, joints: list[int], skin: int) -> str | None:
+    """The rig's default name: the armature's, where the file names one. Blender writes the armature
+    object as the root joint's parent node (no mesh, not a joint); else the skin's ``skeleton`` node,
+    else the one root joint. As a file name (runs of other characters than letters, digits, ``_`` and
+    ``-`` become ``_``); None where none is named."""
+    import re
+
+    nodes, parents = gltf.nodes or [], node_parents(gltf)
+    roots = {j for j in joints if parents[j] not in joints}
+    candidates = []
+    if len(roots) == 1:
+        root = next(iter(roots))
+        up = parents[root]
+        if up >= 0 and nodes[up].mesh is None and nodes[up].skin is None:
+            candidates.append(up)
+    skeleton = gltf.skins[skin].skeleton
+    if skeleton is not None and 0 <= skeleton < len(nodes):
+        candidates.append(skeleton)
+    candidates += sorted(roots) if len(roots) == 1 else []
+    for n in candidates:
+        name = re.sub(r"[^A-Za-z0-9_-]+", "_", nodes[n].name or "").strip("_")
+        if name:
+            return name
+    return None
 
 
 def joint_names(gltf, joints: list[int]) -> list[str]:

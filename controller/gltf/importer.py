@@ -3,7 +3,8 @@
 `import_gltf(model, mapping, out_dir)` writes into ``out_dir`` (atomically):
 
 - ``<name>.yaml``: the rig, one bone per glTF skin joint, ``shell: {mesh: <name>.ply, weights: from-file}``;
-- ``<name>.ply``: the skinned mesh in the rig's rest pose (binary PLY, float64 positions);
+- ``<name>.ply``: the skinned mesh in the rig's rest pose (binary PLY, float64 positions); several meshes
+  bound to one armature (Blender writes a skin per mesh: body, eyes, clothes) are one shell;
 - ``<name>.weights.npz``: its skin weights (:func:`skin_preview.save_weights`, keyed by bone name);
 - ``<name>.<clip>.show.yaml``: one show per animation clip (glTF animation) that moves a mapped joint.
 
@@ -24,6 +25,12 @@ identity for ``--up z``).
   (``W_i · IBM_i`` equal for all joints, as Blender exports) LBS of the imported shell reproduces
   glTF's skinning exactly (turned by R); otherwise a warning is added. The file's NORMALs are not
   read: the shell's normals come from its faces, which turn with the vertices.
+- Several skins: every skin a mesh uses must list the same joints (the first skin's order is the
+  rig's; the others' joint indices are remapped to it) and bind them in one pose: inverse bind
+  matrices may differ by each mesh's own authoring transform G_s (IBM_s,i = inv(B_i) · G_s), so
+  inv(IBM_0,i) · IBM_s,i must be one matrix for all joints i. Each mesh is placed with its own
+  IBMs; the meshes' vertices, faces and weights are concatenated. Skins over different joints, or
+  binding them in other poses, are refused, naming a mesh and skin of each.
 - Weights (JOINTS_0/WEIGHTS_0, and _1) are renormalized to sum 1; the vertices that were off by
   more than 1e-3 are counted in a warning. A vertex with no weight at all follows the root bone.
 """
@@ -53,6 +60,7 @@ from controller.gltf.clips import (
     track_degrees,
 )
 from controller.gltf.document import (
+    armature_name,
     fail,
     joint_names,
     load_document,
@@ -60,7 +68,7 @@ from controller.gltf.document import (
     read_buffers,
     read_clips,
     read_mesh,
-    the_skin,
+    the_skins,
     world_matrices,
 )
 from controller.gltf.frames import frames_comment, rig_bones, to_rig_world
@@ -70,6 +78,8 @@ from controller.gltf.mapping import MappingSpec, in_mapping_terms, load_mapping
 FK_TOLERANCE = 1e-9
 #: Weight rows whose sum is off 1 by more than this are counted in the renormalization warning.
 WEIGHT_SUM_TOLERANCE = 1e-3
+#: Two skins over one skeleton must agree on its bind pose this closely (float32 inverse bind matrices).
+BIND_TOLERANCE = 1e-5
 
 
 @dataclass
@@ -106,34 +116,34 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
         raise ConfigError([f"--tolerance-deg: {tolerance_deg:g} must be a positive number of degrees"])
     root = to_rig_world(up)
     spec = load_mapping(mapping) if mapping is not None else MappingSpec()
-    map_name = Path(mapping).name if mapping is not None else "<no mapping>"
+    map_name = Path(mapping).name if mapping is not None else "--map"  # only mapped joints are named by it
     if out_dir.exists() and not out_dir.is_dir():
         raise ConfigError([f"--out: {out_dir} is a file, not a folder; name a folder for the rig, shell and shows"])
     if not out_dir.exists() and not out_dir.parent.is_dir():
         raise ConfigError([f"--out: {out_dir.parent} does not exist; create it, or name a folder inside one"])
     gltf = load_document(path)
     buffers = read_buffers(gltf, path)
-    skin_i = the_skin(gltf, path)
-    skin = gltf.skins[skin_i]
-    joints = list(skin.joints)
-    if any(j < 0 or j >= len(gltf.nodes or []) for j in joints):
-        fail(path, "skins[0].joints", "a joint index is not a node")
-    if len(set(joints)) != len(joints):
-        fail(path, "skins[0].joints", "a node is listed twice")
+    skins = the_skins(gltf, path)
+    joints = list(gltf.skins[skins[0]].joints)
+    for s in skins:
+        if any(j < 0 or j >= len(gltf.nodes or []) for j in gltf.skins[s].joints):
+            fail(path, f"skins[{s}].joints", "a joint index is not a node")
+        if len(set(gltf.skins[s].joints)) != len(gltf.skins[s].joints):
+            fail(path, f"skins[{s}].joints", "a node is listed twice")
     warnings: list[str] = []
     world = world_matrices(gltf, root=root)
     names = joint_names(gltf, joints)
-    name = name or spec.name or path.stem
+    name = name or spec.name or armature_name(gltf, joints, skins[0]) or path.stem
     bones, bone_names, frames, where, relabel, tangents = rig_bones(gltf, joints, names, spec, world, path,
                                                                     map_name, warnings)
-    vertices, faces, idx, w, renorm = _shell_arrays(gltf, buffers, skin, skin_i, joints, world, where,
-                                                    bone_names, path, warnings)
+    vertices, faces, idx, w, renorm = _shell_arrays(gltf, buffers, skins, joints, world, where, bone_names,
+                                                    path, warnings)
 
     # animation: the clips' angles decide the proposed ranges, so they come before the rig
     node_of = {i: joints[b] for b, i in where.items() if b < len(joints)}
     targets, mapped = joint_targets(bones, bone_names, frames, relabel, node_of, spec)
     curves = clip_curves(gltf, read_clips(gltf, buffers, path), targets, spec.control_rate_hz, root)
-    warnings += motion_warnings(gltf, curves, targets, path, map_name)
+    warnings += motion_warnings(gltf, curves, targets, path, map_name if mapping is not None else None)
     ranges, proposed = joint_ranges(spec, mapped, curves, path, map_name, warnings)
     for m, _, bone in mapped:
         bone["joint"]["range_deg"] = list(ranges[m])
@@ -141,6 +151,7 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
     rig_path = out_dir / f"{name}.yaml"
     mesh_path = out_dir / f"{name}.ply"
     weights_path = out_dir / f"{name}.weights.npz"
+    bones = [_tidy_bone(b) for b in bones]
     data = {"name": name, "control_rate_hz": spec.control_rate_hz, "on_stop": spec.on_stop,
             "bus": spec.bus.model_dump(mode="json"), "bones": bones,
             "shell": {"mesh": mesh_path.name, "weights": "from-file"}}
@@ -174,43 +185,110 @@ def import_gltf(model, mapping, out_dir, name: str | None = None,
                         show_paths, reports, proposed, up, joint_tangents)
 
 
+#: Decimals of the rig file's bone geometry (metres, unit vectors) and rest angles (degrees): float
+#: noise far below FK_TOLERANCE goes (a rest angle of -1e-15 deg is 0), the file's float32 data stays.
+GEOMETRY_DECIMALS = 12
+REST_DEG_DECIMALS = 12
+
+
+def _tidy_bone(bone: dict) -> dict:
+    """A bone's rig-file dict with its vectors and rest angles rounded (GEOMETRY_DECIMALS, REST_DEG_DECIMALS)."""
+    out = dict(bone)
+    for key in ("origin", "attach", "tangent", "normal"):
+        if isinstance(out.get(key), list):
+            out[key] = [round(float(x), GEOMETRY_DECIMALS) + 0.0 for x in out[key]]
+    if isinstance(out.get("rest_deg"), dict):
+        out["rest_deg"] = {a: round(float(d), REST_DEG_DECIMALS) + 0.0 for a, d in out["rest_deg"].items()}
+    return out
+
+
 # --------------------------------------------------------------------------- the shell
 
-def _shell_arrays(gltf, buffers, skin, skin_i: int, joints, world, where, bone_names, path: Path,
+def _shell_arrays(gltf, buffers, skins: list[int], joints, world, where, bone_names, path: Path,
                   warnings: list[str]):
-    """The skinned mesh placed at rest and its weights over the bones: vertices, faces, idx, w, renormalized."""
-    if skin.inverseBindMatrices is not None:
-        ibm = read_accessor(gltf, buffers, skin.inverseBindMatrices, path)
-        if ibm.shape != (len(joints), 16):
-            fail(path, "skins[0].inverseBindMatrices", f"expected {len(joints)} MAT4, got {ibm.shape}")
-        ibm = ibm.reshape(-1, 4, 4).transpose(0, 2, 1)
-    else:
-        ibm = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
-    pos, _normals, faces, jidx, w = read_mesh(gltf, buffers, skin_i, path)
-    if jidx.size and (jidx.min() < 0 or jidx.max() >= len(joints)):
-        fail(path, "JOINTS_0", f"joint index out of range of the skin's {len(joints)} joints")
-    w = np.where(w > 0.0, w, 0.0)
-    sums = w.sum(axis=1)
-    renorm = int(np.count_nonzero(np.abs(sums - 1.0) > WEIGHT_SUM_TOLERANCE))
-    empty = sums <= 0.0
-    skin_mats = world[joints] @ ibm  # (J, 4, 4): W_i · IBM_i
-    bone_of_joint = np.array([where[b] for b in range(len(joints))], dtype=np.int64)
-    idx = bone_of_joint[jidx]
-    root_bone = 0
-    w = np.where(empty[:, None], 0.0, w / np.where(empty, 1.0, sums)[:, None])
-    if empty.any():
-        idx[empty, 0], w[empty, 0] = root_bone, 1.0
-        warnings.append(f"{path.name}: {int(empty.sum())} vertices have no skin weight; they follow bone "
-                        f"{bone_names[root_bone]!r}")
-    blend = np.einsum("vk,vkij->vij", w, skin_mats[np.where(empty[:, None], 0, jidx)])
-    hom = np.concatenate([pos, np.ones((len(pos), 1))], axis=1)
-    rest = np.einsum("vij,vj->vi", blend, hom)[:, :3]
-    used = np.unique(jidx[w > 0])
-    if used.size and np.max(np.abs(skin_mats[used] - skin_mats[used[0]])) > 1e-6:
+    """The skinned meshes of `skins` (one skeleton, :func:`the_skins`) placed at rest as one shell, and
+    their weights over the bones: vertices, faces, idx, w, renormalized."""
+    parts, first_ibm, bind_differs = [], None, False
+    for s in skins:
+        ibm, jidx, *mesh = _skin_mesh(gltf, buffers, s, joints, path)
+        if first_ibm is None:
+            first_ibm = ibm
+        else:
+            _check_same_bind(first_ibm, ibm, gltf, skins[0], s, path)
+        rest, idx, w, renorm, differs = _placed(mesh[0], jidx, mesh[1], ibm, world[joints], where, len(joints))
+        parts.append((rest, mesh[2], idx, w, renorm))
+        bind_differs |= differs
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts])[:-1]
+    rest = np.concatenate([p[0] for p in parts])
+    faces = np.concatenate([p[1] + o for p, o in zip(parts, offsets)])
+    kmax = max(p[2].shape[1] for p in parts)
+    idx = np.concatenate([np.pad(p[2], ((0, 0), (0, kmax - p[2].shape[1]))) for p in parts])
+    w = np.concatenate([np.pad(p[3], ((0, 0), (0, kmax - p[3].shape[1]))) for p in parts])
+    renorm = sum(p[4] for p in parts)
+    empty = int(np.count_nonzero(w.sum(axis=1) <= 0.0))
+    if empty:
+        idx[w.sum(axis=1) <= 0.0, 0], w[w.sum(axis=1) <= 0.0, 0] = 0, 1.0
+        warnings.append(f"{path.name}: {empty} vertices have no skin weight; they follow bone {bone_names[0]!r}")
+    if bind_differs:
         warnings.append(f"{path.name}: the skin's bind pose is not its rest pose; the shell is placed as "
                         "glTF draws it at rest, but posed previews will differ from glTF's skinning "
                         "(apply the pose as rest pose in Blender before exporting)")
     return (*_canonical(rest, faces, idx, w, warnings, path), renorm)
+
+
+def _skin_mesh(gltf, buffers, s: int, joints, path: Path):
+    """Skin `s`'s inverse bind matrices (J, 4, 4) and joint indices (V, K) in the rig's joint order
+    (`joints`, the first skin's), positions (V, 3), weights (V, K) and faces (F, 3)."""
+    skin = gltf.skins[s]
+    order = np.array([joints.index(j) for j in skin.joints], dtype=np.int64)  # skin's k-th joint -> rig's
+    if skin.inverseBindMatrices is not None:
+        ibm = read_accessor(gltf, buffers, skin.inverseBindMatrices, path)
+        if ibm.shape != (len(joints), 16):
+            fail(path, f"skins[{s}].inverseBindMatrices", f"expected {len(joints)} MAT4, got {ibm.shape}")
+        ibm = ibm.reshape(-1, 4, 4).transpose(0, 2, 1)
+    else:
+        ibm = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
+    pos, _normals, faces, jidx, w = read_mesh(gltf, buffers, s, path)
+    if jidx.size and (jidx.min() < 0 or jidx.max() >= len(joints)):
+        fail(path, "JOINTS_0", f"joint index out of range of the skin's {len(joints)} joints")
+    rig_ibm = np.empty_like(ibm)
+    rig_ibm[order] = ibm
+    return rig_ibm, order[jidx], pos, w, faces
+
+
+def _check_same_bind(ibm0: np.ndarray, ibm: np.ndarray, gltf, s0: int, s: int, path: Path) -> None:
+    """Two skins over one skeleton must bind it in one pose: IBM_s,i = inv(B_i) · G_s for every joint i
+    (B_i the joint's bind matrix, G_s the mesh's), so inv(IBM_0,i) · IBM_s,i = inv(G_0) · G_s is the
+    same matrix for every joint. A joint where it is not was bound in another pose."""
+    from controller.gltf.document import skin_label
+
+    d = np.linalg.inv(ibm0) @ ibm  # (J, 4, 4)
+    scale = max(1.0, float(np.max(np.abs(d))))
+    off = np.max(np.abs(d - d[0]), axis=(1, 2))
+    if off.max() > BIND_TOLERANCE * scale:
+        raise ConfigError([f"{path.name}: skins[{s}].inverseBindMatrices: {skin_label(gltf, s)} binds the "
+                           f"skeleton in another pose than {skin_label(gltf, s0)} (joint {int(off.argmax())} off "
+                           f"by {off.max():.3g}); apply the armature's rest pose to every mesh in Blender "
+                           "before exporting"])
+
+
+def _placed(pos, jidx, w, ibm, joint_world, where, n_joints: int):
+    """One skin's vertices at rest (V, 3), bone indices and weights (V, K) renormalized (all-zero rows
+    left zero), the count renormalized, and whether its bind pose differs from the rest pose."""
+    w = np.where(w > 0.0, w, 0.0)
+    sums = w.sum(axis=1)
+    renorm = int(np.count_nonzero(np.abs(sums - 1.0) > WEIGHT_SUM_TOLERANCE))
+    empty = sums <= 0.0
+    skin_mats = joint_world @ ibm  # (J, 4, 4): W_i · IBM_i
+    bone_of_joint = np.array([where[b] for b in range(n_joints)], dtype=np.int64)
+    w = np.where(empty[:, None], 0.0, w / np.where(empty, 1.0, sums)[:, None])
+    blend = np.einsum("vk,vkij->vij", np.where(empty[:, None], np.eye(1, w.shape[1])[0], w),
+                      skin_mats[np.where(empty[:, None], 0, jidx)])
+    hom = np.concatenate([pos, np.ones((len(pos), 1))], axis=1)
+    rest = np.einsum("vij,vj->vi", blend, hom)[:, :3]
+    used = np.unique(jidx[w > 0])
+    differs = bool(used.size and np.max(np.abs(skin_mats[used] - skin_mats[used[0]])) > 1e-6)
+    return rest, bone_of_joint[jidx], w, renorm, differs
 
 
 def _canonical(vertices, faces, idx, w, warnings, path):

@@ -11,8 +11,8 @@ The axis vocabulary
 -------------------
 The mapping's ``axis:`` (:data:`MAPPING_AXES`): ``x``, ``y``, ``z``, ``-x``, ``-y``, ``-z`` name the glTF
 joint's own local axes (what Blender shows as the bone's local X, Y, Z: Blender's +y runs along the
-bone), ``[x, y, z]`` is a vector in that local frame; ``tangent``, ``normal``, ``binormal`` name the
-imported bone's frame (tangent = along the bone, a twist; normal and binormal as
+bone), ``[x, y, z]`` is a vector in that local frame; ``tangent``, ``normal``, ``binormal`` (and
+``-tangent``, ``-normal``, ``-binormal``, written to the rig file as vectors) name the imported bone's frame (tangent = along the bone, a twist; normal and binormal as
 :mod:`controller.gltf.frames` chooses them). The rig file gets the same physical axis in the bone
 frame, ``A^T`` times it (exact; ``A`` the bone's relabelling, :func:`controller.gltf.frames.tangent_axes`):
 a name where it is one of the bone frame's axes, else the vector (:func:`mapped_axis`). A negative
@@ -44,8 +44,10 @@ GLTF_AXES: dict[str, tuple[float, float, float]] = {
     "x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
     "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0),
 }
+#: The bone frame's axes turned round (a negative axis turns the angles' sign, as ``-x`` does).
+NEGATED_BONE_AXES = tuple(f"-{a}" for a in BONE_AXES)
 #: Every name a mapping's ``axis:`` takes (besides a vector), for messages and the CLI help.
-MAPPING_AXES = (*GLTF_AXES, *BONE_AXES)
+MAPPING_AXES = (*GLTF_AXES, *BONE_AXES, *NEGATED_BONE_AXES)
 
 
 class _Spec(BaseModel):
@@ -96,14 +98,16 @@ def mapped_axis(axis, frame_axes: np.ndarray, field_name: str):
     if isinstance(axis, str):
         if axis in AXIS_NAMES:
             return axis
+        if axis in NEGATED_BONE_AXES:  # the rig file has no negative names: its vector in the bone frame
+            return [-x + 0.0 for x in AXIS_NAMES[axis[1:]]]
         if axis not in GLTF_AXES:
             plain = axis.strip().lower().removeprefix("+")  # "Z", "+y": a name written another way
             near = [plain] if plain in MAPPING_AXES else difflib.get_close_matches(plain, MAPPING_AXES, n=1)
             hint = f"; did you mean {near[0]!r}?" if near else ""
             raise ConfigError([f"{field_name}: {axis!r} is not an axis (allowed: {', '.join(GLTF_AXES)}: the glTF "
-                               f"joint's local axes, as Blender's bone-local X, Y, Z; {', '.join(BONE_AXES)}: the "
-                               f"imported bone's frame, tangent along the bone; or [x, y, z] in the glTF joint's "
-                               f"local frame){hint}"])
+                               f"joint's local axes, as Blender's bone-local X, Y, Z; {', '.join(BONE_AXES)} (or "
+                               f"{', '.join(NEGATED_BONE_AXES)}): the imported bone's frame, tangent along the "
+                               f"bone; or [x, y, z] in the glTF joint's local frame){hint}"])
         v = np.array(GLTF_AXES[axis])
     else:
         v = np.array(axis, dtype=float)

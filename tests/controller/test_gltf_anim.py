@@ -162,7 +162,7 @@ def test_thin_stays_within_tolerance_at_every_sample():
 
 
 @pytest.mark.parametrize("interp, kind, from_clip", [("STEP", "step", True), ("LINEAR", "linear", True),
-                                                     ("CUBICSPLINE", "linear", False)])
+                                                     ("CUBICSPLINE", "cubic", False)])
 def test_fk_equals_gltf_hierarchy_at_key_times(tmp_path, interp, kind, from_clip):
     result, _ = _import(tmp_path, animations=[_clip(interp, BODY_CHANNELS)])
     rig = load_rig(result.rig_path)

@@ -14,6 +14,7 @@ pytest.importorskip("pygltflib")
 import pygltflib as g  # noqa: E402
 from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
 
+from controller.gltf.clips import TOLERANCE_DEG  # noqa: E402
 from controller.gltf.importer import import_gltf  # noqa: E402
 from controller.cli.preview import add_preview_parser  # noqa: E402
 from controller.show import load_show  # noqa: E402
@@ -223,9 +224,11 @@ def test_round_trip_import_export_import(tmp_path, thin):
         assert show2.name == show.name and show2.duration == pytest.approx(show.duration, abs=1e-6)
         ticks = np.arange(int(show.duration * 100) + 1) / 100
         diff = np.degrees(np.abs(show2.sample(ticks) - show.sample(ticks)))
-        assert diff.max() <= (float(thin) if thin else 0.0) + 1e-4  # + float32 storage
-        if thin is None:  # every exported sample is a linear key about the axis: kept as the clip's own keys
-            assert again.joints[0].from_clip
+        # the export's thinning, then the import's re-fit within its default tolerance (+ float32 storage)
+        assert diff.max() <= (float(thin) if thin else 0.0) + TOLERANCE_DEG + 1e-4
+        if thin is None:  # a linear key every exported sample: re-fitted, not kept as hundreds of keys
+            before, = (r for r in result.joints if r.clip == show.name)
+            assert again.joints[0].keys <= 2 * before.keys < again.joints[0].clip_keys
 
         shell, shell2 = shell_for(rig), shell_for(rig2)
         assert shell2.n_vertices == shell.n_vertices

@@ -170,7 +170,7 @@ def _model(tmp_path, fmt="glb", skins=1, ushort=False, stride=False, name="puppe
         g.Node(name="root", translation=POSES[pose]["root_t"], rotation=POSES[pose]["root_q"], children=[1]),
         g.Node(name="arm", translation=POSES[pose]["child_t"], rotation=POSES[pose]["child_q"]),
         g.Node(name="body", mesh=0, skin=0 if skins else None, translation=[5.0, 5.0, 5.0]),  # ignored
-        g.Node(name="armature", children=[0, 2]),
+        g.Node(name=name, children=[0, 2]),  # the armature: it names the rig
     ]
     skin_list = [g.Skin(joints=[0, 1], inverseBindMatrices=a_ibm) for _ in range(skins)]
     model = g.GLTF2(asset=g.Asset(version="2.0"), scene=0, scenes=[g.Scene(nodes=[3])], nodes=nodes,
@@ -325,12 +325,19 @@ def _one_line_error(fn, *needles):
         assert n in str(info.value)
 
 
-@pytest.mark.parametrize("skins, needle", [(0, "no skin"), (2, "2 skins")])
-def test_skin_count_errors(tmp_path, skins, needle):
-    path, *_ = _model(tmp_path, skins=skins)
+def test_no_skin_is_an_error(tmp_path):
+    path, *_ = _model(tmp_path, skins=0)
     out = tmp_path / "out"
     out.mkdir()
-    _one_line_error(lambda: import_gltf(path, None, out), "puppet.glb", needle)
+    _one_line_error(lambda: import_gltf(path, None, out), "puppet.glb", "no skin")
+
+
+def test_a_skin_no_mesh_uses_is_ignored(tmp_path):
+    """Several meshes on one armature are test_gltf_blender's; a second skin bound to nothing changes nothing."""
+    path, *_ = _model(tmp_path, skins=2)
+    out = tmp_path / "out"
+    out.mkdir()
+    assert import_gltf(path, None, out).n_vertices == 70
 
 
 def test_out_folder_is_made_only_for_a_good_import(tmp_path):
