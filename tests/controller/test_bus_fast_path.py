@@ -221,7 +221,11 @@ class BankOnPty:
                 if hit and self.edits > 0:
                     self.edits -= 1
                     reply = self.edit(reply)
-                os.write(self.master, reply)
+                os.write(self.master, self._route(event, reply))
+
+    def _route(self, event, reply: bytes) -> bytes:
+        """The bytes that go out now for `event`'s reply (a subclass may hold them back or reorder them)."""
+        return reply
 
     def fault(self, instruction: p.Instruction, edit, count: int):
         self.instruction, self.edit, self.edits = instruction, edit, count

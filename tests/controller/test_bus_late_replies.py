@@ -40,35 +40,23 @@ class LateBus(BankOnPty):
     def hold(self, pick, count: int, where: str, deliver=None) -> None:
         self.pick, self.count, self.where, self.deliver = pick, count, where, deliver or (lambda packet: True)
 
-    def _serve(self):
-        import os
-        import select
-
-        while self._stop_r not in select.select([self.master, self._stop_r], [], [])[0]:
-            data = os.read(self.master, 4096)
-            self.received += data
-            for event in self.bank.parser.feed(data):
-                reply = b"".join(r.data for r in self.bank.handle(event))
-                if isinstance(event, p.InstructionPacket) and event.instruction == self.instruction and self.edits > 0:
-                    self.edits -= 1
-                    reply = self.edit(reply)
-                if not reply:
-                    continue
-                if self.count > 0 and isinstance(event, p.InstructionPacket) and self.pick(event):
-                    self.count -= 1
-                    self.held.append(reply)  # the host's request times out
-                    continue
-                if self.held and self.deliver(event):
-                    late, self.held = b"".join(self.held), []
-                    self.delivered += 1
-                    if self.where == "before":
-                        reply = late + reply
-                    elif self.where == "after":
-                        reply = reply + late
-                    else:
-                        packets = _packets(reply)
-                        reply = b"".join(packets[:1]) + late + b"".join(packets[1:])
-                os.write(self.master, reply)
+    def _route(self, event, reply: bytes) -> bytes:
+        if not reply:
+            return reply
+        if self.count > 0 and isinstance(event, p.InstructionPacket) and self.pick(event):
+            self.count -= 1
+            self.held.append(reply)  # the host's request times out
+            return b""
+        if self.held and self.deliver(event):
+            late, self.held = b"".join(self.held), []
+            self.delivered += 1
+            if self.where == "before":
+                return late + reply
+            if self.where == "after":
+                return reply + late
+            packets = _packets(reply)
+            return b"".join(packets[:1]) + late + b"".join(packets[1:])
+        return reply
 
 
 def _is(instruction, address=None):
