@@ -15,41 +15,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
-from kinematics import load_rig
 from skin_preview.images import time_decimals
-from skin_preview.shell import shell_for
 
-from .test_preview_cli import ARM3, one_line_error, run
+from .test_preview_cli import one_line_error, run
 from ..kinematics.rigs import CONFIGS
 
 ROOT = Path(__file__).resolve().parents[2]
 TALK = CONFIGS / "shows" / "talk.yaml"
 WHITE = (255, 255, 255)
-
-
-@pytest.fixture(scope="module")
-def gl():
-    """Skip rendering tests, with the reason, where offscreen OpenGL is missing."""
-    from skin_preview.render import RenderOptions, ShellRenderer
-
-    rig = load_rig(ARM3)
-    try:
-        ShellRenderer(rig, shell_for(rig), RenderOptions(width=16, height=16)).close()
-    except RuntimeError as exc:
-        pytest.skip(f"no offscreen OpenGL: {exc}")
-
-
-@pytest.fixture
-def sweep(tmp_path):
-    """A 0.5 s show on arm3 in which every frame differs: elbow and wrist sweep linearly all the way."""
-    show = {"name": "sweep", "rig": str(ARM3), "tracks": {
-        "elbow": {"interp": "linear", "keys": [[0, 0], [0.5, 120]]},
-        "wrist": {"interp": "linear", "keys": [[0, 0], [0.5, 150]]}}}
-    path = tmp_path / "sweep.yaml"
-    path.write_text(yaml.safe_dump(show))
-    return path
 
 
 def reference_text_mask(text: str, height: int, width: int) -> np.ndarray:
