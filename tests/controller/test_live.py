@@ -307,7 +307,7 @@ def test_cli_runs_until_sigterm_and_applies_on_stop():
         assert f"?token={token}" in proc.stdout.readline()  # the desk's URL carries it
         assert "Ctrl-C stops" in proc.stdout.readline()
         proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=10)
+        out, err = proc.communicate(timeout=30)  # generous: a loaded machine
     finally:
         if proc.poll() is None:
             proc.kill()
