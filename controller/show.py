@@ -23,7 +23,7 @@ import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -33,6 +33,7 @@ from kinematics.config import pydantic_problems, read_yaml
 
 from controller.bezier import ease_handles
 from controller.interpolate import Interp, Track, sample
+from controller.show_channels import ShowChannels, build_channels
 from controller.show_moves import Key as _Key
 from controller.show_moves import cue_wins, expand_cues, joint_lookup, pose_between, resolve_keys
 
@@ -67,6 +68,8 @@ class KeySpec(_Spec):
             if data[1] == "hold":
                 return dict(zip(("t", "hold", "interp"), (data[0], True, *data[2:])))
             return dict(zip(("t", "deg", "interp"), data))
+        if isinstance(data, dict) and not {"deg", "ddeg"} & data.keys():  # a DMX channel's key: value, dvalue
+            return {{"value": "deg", "dvalue": "ddeg"}.get(k, k): v for k, v in data.items()}
         return data
 
     @model_validator(mode="after")
@@ -143,6 +146,7 @@ class ShowSpec(_Spec):
     keyframes: list[KeyframeSpec] = Field(default_factory=list)
     moves: dict[str, dict[str, list[KeySpec]]] = Field(default_factory=dict)
     cues: list[CueSpec] = Field(default_factory=list)
+    channels: dict[str, Any] = Field(default_factory=dict)  # DMX channels: checked by controller.show_channels
 
 
 @dataclass(frozen=True)
@@ -182,6 +186,7 @@ class Show:
     audio: ShowAudio | None = None
     generated: tuple[GeneratedTrack, ...] = ()  # made by `load_show(generate=...)`; their tracks[j] are then set
     warnings: tuple[str, ...] = ()  # one line each, "file: field: ..."; the show plays, `check` tells them
+    channels: ShowChannels | None = None  # DMX channels and their tracks (`controller.show_channels`)
 
     def sample(self, times) -> np.ndarray:
         """Joint angles (T, J) radians at show times (T,) seconds; wraps when the show loops."""
@@ -345,6 +350,8 @@ def _build(spec: ShowSpec, path: Path, rig: Rig, kept: _Kept) -> Show:
     cued, bad = expand_cues(spec, rig, file, kept.cue_index(len(spec.cues)))
     problems += bad
     for name, track in spec.tracks.items():
+        if name in spec.channels or (spec.channels and name not in rig.joint_names):
+            continue  # a DMX channel's track, or (in a show with channels) an unknown name: build_channels
         j, bad = joint_lookup(rig, name, f"tracks.{name}", file)
         problems += bad
         if j is None:
@@ -363,6 +370,8 @@ def _build(spec: ShowSpec, path: Path, rig: Rig, kept: _Kept) -> Show:
     for j, js_cued in cued.items():
         keys.setdefault(j, []).extend(k for c in js_cued for k in c.keys)
     _add_keyframes(spec, rig, keys, poses, file, problems, kept)
+    channels, bad, notes = build_channels(spec.channels, spec.tracks, rig, file, kept.key_index)
+    problems, warnings = problems + bad, warnings + notes
     for g in generated:
         if keys.get(g.joint):
             by = "keyframes" if any(k.pose for k in keys[g.joint]) else "cues"
@@ -383,10 +392,10 @@ def _build(spec: ShowSpec, path: Path, rig: Rig, kept: _Kept) -> Show:
     audio = _audio(spec, path, problems)
     if problems:
         raise ConfigError(problems)
-    duration = max((float(t.times[-1]) for t in tracks if t is not None), default=0.0)
+    duration = max([float(t.times[-1]) for t in tracks if t is not None] + [channels.duration if channels else 0.0])
     return Show(name=spec.name, path=path, rig=rig, loop=spec.loop, tracks=tuple(tracks),
                 poses=poses, duration=duration, audio=audio, generated=tuple(generated),
-                warnings=tuple(warnings))
+                warnings=tuple(warnings), channels=channels)
 
 
 def _audio(spec: ShowSpec, path: Path, problems: list[str]) -> ShowAudio | None:

@@ -16,7 +16,7 @@ from kinematics.config import read_yaml
 
 EXIT_OK, EXIT_PREFLIGHT_FAILED = 0, 1
 #: Keys only a show has (a rig has `bones`): how `check` tells which kind of file it was given.
-SHOW_KEYS = ("tracks", "keyframes", "poses", "rig", "loop", "moves", "cues")
+SHOW_KEYS = ("tracks", "keyframes", "poses", "rig", "loop", "moves", "cues", "channels")
 #: What matplotlib writes (Agg, PDF, SVG, PS backends), by the suffix it goes by.
 PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".webp", ".tif", ".tiff", ".eps", ".ps")
 
@@ -85,6 +85,7 @@ def cmd_check(args) -> int:
         from controller.cli.show_report import show_report
 
         _console().print(show_report(show, audio))
+        _dmx_report(show)
         if args.sim:  # the preflight runs on a simulated clock: the sound is not played, only drawn
             return _preflight(show, args.plot, audio)
         return EXIT_OK
@@ -96,6 +97,18 @@ def cmd_check(args) -> int:
     rig = load_rig(path)
     _console().print(rig_table(rig))
     return EXIT_OK
+
+
+def _dmx_report(show) -> None:
+    """The show's DMX channels (their addresses and universes are checked as the show loads), and the protocols
+    its universes rule out."""
+    if show.channels is None:
+        return
+    from controller.cli.dmx_options import channel_table, protocol_notes
+
+    _console().print(channel_table(show))
+    for line in protocol_notes(show):
+        _console().print(f"warning: {line}", style="yellow")
 
 
 def _preflight(show, plot_path, audio=None) -> int:

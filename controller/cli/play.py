@@ -15,6 +15,7 @@ from pathlib import Path
 
 from controller.cli.audio_options import add_audio_arguments, list_audio_devices
 from controller.cli.backends import add_backend_arguments, make_backend
+from controller.cli.dmx_options import add_dmx_arguments, chain_ticks, open_dmx, report_dmx
 
 #: Held at the present pose before the soft start when sound plays: the device's buffer (30 ms) is already
 #: rendered when the show is placed on it, and the clock has this long to settle on the device's rate.
@@ -38,6 +39,7 @@ def add_play_parser(sub) -> None:
     play.add_argument("--quiet", action="store_true", help="no progress line")
     add_audio_arguments(play, "play the motion without the show's sound, on the system clock (a machine with no "
                               "sound device)")
+    add_dmx_arguments(play)
     play.set_defaults(func=cmd_play)
 
 
@@ -74,6 +76,7 @@ def cmd_play(args) -> int:
     if not 0 <= args.start <= end <= total + 1e-9:
         raise ConfigError([f"--from/--to: {args.start:g}..{end:g} s must lie within the show's 0..{total:g} s"])
     soundtrack = _soundtrack(args, show)  # decoded before anything opens: a bad file moves nothing
+    dmx = open_dmx(args, show)  # a bad --dmx is exit 2 before anything moves
     with _playback(args, soundtrack, show.rig) as playback:  # no sound device: exit 2, nothing moved
         options = PlayOptions(speed=args.speed, start_s=args.start, end_s=end, loops=args.loops,
                               lead_s=AUDIO_LEAD_S if playback else 0.0)
@@ -81,11 +84,11 @@ def cmd_play(args) -> int:
         clock = playback.clock if playback else SimulatedClock() if args.fast else MonotonicClock()
         progress = None if args.quiet else _Progress(show, end)
         player = Player(show, backend, clock=clock, options=options, log_path=args.log,
-                        on_tick=progress.update if progress else None,
+                        on_tick=chain_ticks(dmx and dmx.on_tick, progress.update if progress else None),
                         on_show_start=soundtrack.start_at if playback else None,
                         on_show_end=soundtrack.mute if playback else None)
         try:
-            with progress or _nothing():
+            with progress or _nothing(), dmx or _nothing():  # the channels' on_stop frame however it ends
                 report = player.run()
         except StartRefused as exc:
             print(str(exc), file=sys.stderr)
@@ -101,6 +104,7 @@ def cmd_play(args) -> int:
         print(f"{show.name}: stopped: {report.fault}", file=sys.stderr)
     how = ("stopped by a fault" if report.fault else
            "stopped by signal %d" % report.stopped_by if report.stopped_by else "finished")
+    report_dmx(show, dmx)
     print(f"{show.name}: {how} at show time {report.show_time_s:.2f} s; {report.ticks} ticks "
           f"({report.soft_start_ticks} soft start), {report.late_ticks} late, {report.skipped_ticks} skipped, "
           f"{report.limited_ticks} limited by safety; servos left in {backend.stopped_with or 'unknown state'}")

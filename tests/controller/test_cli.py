@@ -80,7 +80,7 @@ def test_check_imports_nothing_heavy(target):
     ours = {m for m in modules if m.split(".")[0] == "controller"}
     assert ours <= {"controller", "controller.cli", "controller.cli.check", "controller.cli.show_report",
                     "controller.cli.shows", "controller.show", "controller.interpolate",
-                    "controller.bezier", "controller.show_moves"}, sorted(ours)
+                    "controller.bezier", "controller.show_moves", "controller.show_channels"}, sorted(ours)
 
 
 def test_top_level_help_lists_every_command_importing_none():
