@@ -10,6 +10,7 @@ acceleration limits, the soft start, the watchdog; see `controller.live.controll
   it and a torque switch;
 - the shell, skinned with DQS from the present angles, and a translucent ghost of the commanded pose;
 - the show's poses (click: go there through the soft start) and the show itself (play);
+- the show's timeline: curves, keys, a playhead to scrub, key edits saved in place (`controller.live.desk_timeline`);
 - teach: capture the measured pose as a named pose or as keys at a time, record a take at the
   control rate (thinned to keys within a tolerance in degrees), save to the show file (atomically,
   the previous file kept as a backup);
@@ -39,6 +40,7 @@ import numpy as np
 
 from controller.live.desk_calibrate import CalibratePanel
 from controller.live.desk_sliders import SliderPanel
+from controller.live.desk_timeline import TimelinePanel
 from controller.live.tally import problems_summary
 
 log = logging.getLogger(__name__)
@@ -109,6 +111,7 @@ class Desk(CalibratePanel, SliderPanel):
         self._clients = 0
         self._message = ""
         self.book = None
+        self.timeline = None
         self.counts = {"refreshes": 0}
         self._init_sliders()
         self._init_calibrate()
@@ -119,6 +122,8 @@ class Desk(CalibratePanel, SliderPanel):
         from controller.live.teach import TeachBook
 
         self.book = self._open_book(TeachBook)
+        self.timeline = TimelinePanel(self, joint_branches(self.rig), fold=self.rig.n_joints > FOLD_ABOVE_JOINTS,
+                                      on_saved=lambda: setattr(self, "book", self._open_book(TeachBook)))
         self.server = start_viser(self.host, self._port, self.token)
         self.server.gui.configure_theme(control_width="large", show_logo=False)
         self.server.scene.set_up_direction("+z")
@@ -141,6 +146,8 @@ class Desk(CalibratePanel, SliderPanel):
                 self.server.stop()
             self.server = None
         self._close_sliders()
+        if self.timeline is not None:
+            self.timeline.close()
 
     @property
     def port(self) -> int:
@@ -204,6 +211,8 @@ class Desk(CalibratePanel, SliderPanel):
         with gui.add_folder("Shows"):
             for name in self.controller.shows:
                 self._add_show_button(name)
+        with gui.add_folder("Timeline"):
+            self.timeline.build(gui)
         with gui.add_folder("Teach"):
             self._build_teach(gui)
         with gui.add_folder("Calibrate", expand_by_default=False):
@@ -251,6 +260,8 @@ class Desk(CalibratePanel, SliderPanel):
         limp_all.on_click(lambda _: self._set_all_torque(False))
         hold_all = gui.add_button("all joints torque on")
         hold_all.on_click(lambda _: self._set_all_torque(True))
+        self._capture_from = gui.add_dropdown("capture from", ("measured", "commanded"), initial_value="measured",
+                                              hint="measured: what the servos read (gravity sag baked in)")
         self._pose_name = gui.add_text("pose name", initial_value="pose1")
         gui.add_button("capture pose").on_click(lambda _: self._do(self._capture_pose, None))
         self._key_time = gui.add_number("key time s", initial_value=0.0, min=0.0, step=0.1)
@@ -288,7 +299,7 @@ class Desk(CalibratePanel, SliderPanel):
         if not name:
             raise ValueError("give the pose a name")
         joints = self._moved_joints()
-        present, note = self._in_range(self.controller.state().present, joints)
+        present, note = self._in_range(self._captured(), joints)
         self.book.capture_pose(name, present, joints=joints)
         pose = np.full(self.rig.n_joints, np.nan)
         for joint, deg in self.book.poses[name].items():
@@ -301,10 +312,14 @@ class Desk(CalibratePanel, SliderPanel):
     def _capture_key(self) -> str:
         t = float(self._key_time.value)
         joints = self._moved_joints()
-        present, note = self._in_range(self.controller.state().present, joints)
+        present, note = self._in_range(self._captured(), joints)
         self.book.capture_key(t, present, joints=joints)
         self._key_time.value = round(t + 1.0, 3)
         return f"key at {t:g} s for {', '.join(joints)}{note}"
+
+    def _captured(self) -> np.ndarray:
+        state = self.controller.state()
+        return state.command if self._capture_from.value == "commanded" else state.present
 
     def _toggle_take(self) -> str:
         if not self.controller.recording:
@@ -328,6 +343,7 @@ class Desk(CalibratePanel, SliderPanel):
             raise ValueError("no show file: start the desk with --show FILE to save")
         self.book.save(self.show_path)
         self._load_show_into_controller()
+        self.timeline.reload()
         return f"saved {self.show_path} (previous kept as {self.show_path.name}.bak)"
 
     def _book_summary(self) -> str:

@@ -40,6 +40,7 @@ from kinematics.config import load_yaml
 from kinematics.files import write_atomic
 
 from controller.calibration.rig_text import backup_path
+from controller.live.teach_text import text_in_place
 from controller.show import Show, ShowSpec, load_show
 from controller.thinning import BALANCE_MIN_SAMPLES, thin
 
@@ -123,6 +124,7 @@ class TeachBook:
         self._comments = [c for c in comments if not c.startswith(HEADER)]
         self.sound = False  # the show has `audio:` or `from_audio` tracks, which `to_yaml` cannot write yet
         self.authored = ""  # the show's moves / cues / holds / relative keys, which `to_yaml` cannot write yet
+        self._source = None  # (file, its show as read, its loader): `save` there rewrites only what changed
 
     @classmethod
     def new(cls, rig: Rig, name: str = "taught") -> TeachBook:
@@ -145,6 +147,7 @@ class TeachBook:
                    keyframes=dump.get("keyframes"), comments=_leading_comments(path))
         book.sound = "audio" in dump or any("from_audio" in t for t in dump.get("tracks", {}).values())
         book.authored = _authored_forms(dump)
+        book._source = (path.resolve(), book._state(), load)
         return book
 
     # --- what the desk reads ---------------------------------------------------------------
@@ -223,6 +226,8 @@ class TeachBook:
         `ConfigError` (one line per problem, naming the file and field) and nothing is written.
         """
         path = Path(path)
+        if self._source is not None and path.exists() and path.resolve() == self._source[0]:
+            return self._save_in_place(path, now)
         if self.sound:  # written without them the show would lose its sound and its jaw: refuse, not lose
             raise ConfigError([f"{path.name}: audio: teach cannot save a show with sound yet (its `audio:` and "
                                "`from_audio` tracks would be lost); nothing saved"])
@@ -242,6 +247,25 @@ class TeachBook:
                                    "nothing saved"]) from None
         write_atomic(path, text)
         return replace(show, path=path)
+
+    def _save_in_place(self, path: Path, now: datetime | None) -> Show:
+        """Save into the file the book was read from: comments, anchors, moves, cues and sound stay as written, and
+        only the poses, tracks and keyframes the captures changed are rewritten (`controller.live.teach_text`)."""
+        _, before, load = self._source
+        dated = f"{HEADER} on {(now or datetime.now().astimezone()).isoformat(timespec='seconds')}"
+        try:
+            text = text_in_place(path.read_text(encoding="utf-8"), path.name, before, self._state(), _key_line,
+                                 _flow, (HEADER, dated))
+        except ValueError as exc:
+            raise ConfigError([f"{exc}; nothing saved, {path.name} is unchanged"]) from None
+        _check_text(text, path, self.rig, load, beside=True)
+        shutil.copy2(path, backup_path(path))
+        write_atomic(path, text)
+        self._source = (path.resolve(), self._state(), load)
+        return load(path, rig=self.rig)  # read from its own name: its messages and sound name the file
+
+    def _state(self) -> dict:
+        return copy.deepcopy({"poses": self._poses, "tracks": self._tracks, "keyframes": self._keyframes})
 
     # --- inside -----------------------------------------------------------------------------
     def _joint_indices(self, names: Sequence[str]) -> np.ndarray:
@@ -269,6 +293,9 @@ class TeachBook:
     def _splice(self, joint: str, new_keys: list[dict], lo: float, hi: float) -> None:
         """Replace joint's keys with t in [lo, hi] by `new_keys`, then refit the neighbours' handles."""
         track = self._tracks.setdefault(joint, {"keys": []})
+        if any("t" not in k or "deg" not in k for k in track["keys"]):  # a hold or a relative key has no own t / deg
+            raise ValueError(f"tracks.{joint}: has holds or relative keys (dt / ddeg), which a capture cannot replace "
+                             "by time; edit them on the desk's timeline or in the file")
         kept = [k for k in track["keys"] if not lo <= k["t"] <= hi]
         track["keys"] = _fit_handles(sorted(kept + new_keys, key=lambda k: k["t"]))
 
@@ -291,16 +318,26 @@ class TeachBook:
                                                     key=lambda k: k["t"]))
 
 
-def _check_text(text: str, path: Path, rig: Rig) -> Show:
-    """Load `text` as the show `path` would be, without touching `path`; ConfigError says nothing was saved."""
+def _check_text(text: str, path: Path, rig: Rig, load=load_show, beside: bool = False) -> Show:
+    """Load `text` as the show `path` would be, without touching `path`; ConfigError says nothing was saved.
+
+    beside : read it from a hidden file in path's folder, so ``audio:`` and sound-made tracks resolve as there.
+    """
     with tempfile.TemporaryDirectory(prefix="puppetrig-teach-") as folder:
         trial = Path(folder) / path.name  # same name, so the loader's messages name the user's file
-        trial.write_text(text, encoding="utf-8")
+        if beside:
+            fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+            os.close(fd)
+            trial = Path(name)
         try:
-            return load_show(trial, rig=rig)
+            trial.write_text(text, encoding="utf-8")
+            return load(trial, rig=rig)
         except ConfigError as exc:
             kept = f", {path.name} is unchanged" if path.exists() else ""
-            raise ConfigError([f"{line}; nothing saved{kept}" for line in _first_per_field(exc.problems)]) from None
+            problems = [line.replace(trial.name, path.name) for line in exc.problems]
+            raise ConfigError([f"{line}; nothing saved{kept}" for line in _first_per_field(problems)]) from None
+        finally:
+            trial.unlink(missing_ok=True)
 
 
 def _first_per_field(problems: list[str]) -> list[str]:
