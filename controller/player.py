@@ -16,6 +16,14 @@ is told, once the soft start is planned, the clock time of the show's first fram
 `on_show_end()` is told once when the motion stops (its end, a stop request before the brake, a fault), so the
 sound stops with it. A clock that loses its source (the sound device gone) raises `ClockLost`: the player brakes,
 on the system clock the audio clock fell back to, applies ``on_stop`` and reports the fault.
+
+Chasing a master (``show_time``, a `ShowTimeSource` such as `controller.timecode.chase.Chaser`): the show time of
+each tick is the master's, asked at the tick's clock time, instead of the player's own schedule. Not locked, the
+puppet holds (it brakes to rest where it is). Locking, or the master jumping, moves it to where the master will be
+by a move planned like the soft start (its limits, through the limiter like every command); then it follows.
+``on_tick`` is told the ticks that have a show time (not those waiting for the master: the log's t_s says -inf).
+The master stopped (silent past its freewheel limit, or said so): brake, ``on_stop``, ``master_stopped`` says why
+(exit `EXIT_MASTER_STOPPED`). The show's end ends it as usual.
 """
 
 from __future__ import annotations
@@ -28,7 +36,7 @@ import threading
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Protocol
 
 import numpy as np
 
@@ -43,6 +51,8 @@ BLOCK_TICKS = 1024        # the show is sampled this many ticks ahead at a time 
 LIMITED_ATOL_RAD = 1e-9   # a command this far from the show's target counts as limited
 EXIT_START_REFUSED = 3    # a joint far outside its range: mounting or calibration
 EXIT_FAULT = 4            # the backend failed or a servo fault stopped the show
+EXIT_MASTER_STOPPED = 5   # a chased timecode master stopped (or was lost) before the show's end
+JUMP_TICKS = 2            # a chased show time this far (in ticks) from the last tick's run on is a jump
 
 
 @dataclass(frozen=True)
@@ -71,6 +81,7 @@ class PlayReport:
     fault: str | None = None       # why the backend stopped the show (on_fault: stop, a lost bus)
     faults: list[str] = field(default_factory=list)  # joints reported faulty while the show went on
     opened: bool = False           # the backend's open() returned; a run that fails before sent no goal
+    master_stopped: str | None = None  # why a chased master counts as stopped (brake, on_stop)
     #: The lateness of the last `LATENESS_KEPT` ticks (a benchmark's percentiles); bounded, so a show looping
     #: all day keeps flat memory (a list of every tick grew 11 MB an hour at 100 Hz).
     lateness_s: deque = field(default_factory=lambda: deque(maxlen=LATENESS_KEPT), repr=False)
@@ -79,6 +90,8 @@ class PlayReport:
     def exit_code(self) -> int:
         if self.fault is not None:
             return EXIT_FAULT
+        if self.master_stopped is not None and self.stopped_by is None:
+            return EXIT_MASTER_STOPPED
         return 0 if self.stopped_by is None else 128 + self.stopped_by
 
 
@@ -86,18 +99,31 @@ class ClockLost(BackendError):
     """The clock the show runs on lost its source (a sound device that vanished); it runs on, on the system clock."""
 
 
-class TickLog:
-    """The ``--log`` CSV: one row per tick, flushed as it goes so an interrupted run keeps its log."""
+class ShowTimeSource(Protocol):
+    """A master the player chases: ``at(clock_t)`` is asked once a tick with the clock time, and answers with
+    ``.show_t`` (show seconds, or None: not locked, hold) and ``.stopped`` (why the master stopped, or None)."""
 
-    def __init__(self, path: str | Path, joint_names):
+    def at(self, clock_t: float): ...
+
+
+class TickLog:
+    """The ``--log`` CSV: one row per tick, flushed as it goes so an interrupted run keeps its log. ``clock_s``
+    (last): the player's clock at the tick's deadline, the instant its ``t_s`` is the show's time
+    (``time.monotonic`` on hardware: one time base for every process on the machine, so the logs of two players
+    chasing one master can be laid side by side)."""
+
+    def __init__(self, path: str | Path, joint_names, clock: Clock | None = None):
         self._file = open(path, "w", newline="", buffering=1)
         self._writer = csv.writer(self._file)
+        self._clock = clock or MonotonicClock()
         self._writer.writerow(["t_s", "late"] + [f"{j}.goal_deg" for j in joint_names]
-                              + [f"{j}.present_deg" for j in joint_names])
+                              + [f"{j}.present_deg" for j in joint_names] + ["clock_s"])
 
-    def row(self, t_s: float, late: bool, goal: np.ndarray, present: np.ndarray) -> None:
+    def row(self, t_s: float, late: bool, goal: np.ndarray, present: np.ndarray,
+            clock_s: float | None = None) -> None:
+        clock_s = self._clock.now() if clock_s is None else clock_s
         self._writer.writerow([f"{t_s:.6f}", int(late)] + [f"{v:.6f}" for v in np.degrees(goal)]
-                              + [f"{v:.4f}" for v in np.degrees(present)])
+                              + [f"{v:.4f}" for v in np.degrees(present)] + [f"{clock_s:.6f}"])
         self._file.flush()
 
     def close(self) -> None:
@@ -132,7 +158,7 @@ class Player:
                  options: PlayOptions = PlayOptions(), log_path: str | Path | None = None,
                  on_tick: Callable[[PlayReport, float], None] | None = None,
                  on_show_start: Callable[[float, float], None] | None = None,
-                 on_show_end: Callable[[], None] | None = None):
+                 on_show_end: Callable[[], None] | None = None, show_time: ShowTimeSource | None = None):
         if options.speed <= 0 or not math.isfinite(options.speed):
             raise ValueError(f"--speed must be a positive number, got {options.speed}")
         self.show, self.backend = show, backend
@@ -142,6 +168,7 @@ class Player:
         self.log_path = log_path
         self.on_tick = on_tick
         self.on_show_start, self.on_show_end = on_show_start, on_show_end
+        self.show_time = show_time
         self.report = PlayReport()
         self.stop_request = StopSignals()
 
@@ -164,14 +191,14 @@ class Player:
 
     # --- the run ---------------------------------------------------------------------
     def run(self) -> PlayReport:
-        log_file = TickLog(self.log_path, self.rig.joint_names) if self.log_path else None
+        log_file = TickLog(self.log_path, self.rig.joint_names, self.clock) if self.log_path else None
         stream = None
         try:
             with self.stop_request:
                 self.backend.open()
                 self.report.opened = True
                 stream = CommandStream(self.rig, self.backend, self.clock)
-                self._play(stream, log_file)
+                (self._play if self.show_time is None else self._chase)(stream, log_file)
         except BackendError as exc:
             self._end_show()
             self.report.fault = str(exc)
@@ -229,20 +256,80 @@ class Player:
             self._account(tick, show_t, command, target)
             self._note_faults(stream.state)
             if log_file:
-                log_file.row(show_t, tick.late, command, stream.state.position)
+                log_file.row(show_t, tick.late, command, stream.state.position,
+                             stream.t0 + tick.t_s - tick.lateness_s)
             if self.on_tick:
                 self.on_tick(self.report, show_t)
             if self.stop_request.signum is not None:
                 self.report.stopped_by = self.stop_request.signum
                 self._end_show()
                 stream.brake(on_tick=None if log_file is None else
-                             lambda _, cmd: log_file.row(show_t, False, cmd, stream.state.position))
+                             lambda brake_tick, cmd: log_file.row(show_t, False, cmd, stream.state.position,
+                                                         stream.t0 + brake_tick.t_s - brake_tick.lateness_s))
                 return
             if i == n_total - 1:
                 return
             if i + 1 - n_soft == block_start + BLOCK_TICKS:  # the next block, sampled after this tick's write
                 block_start += BLOCK_TICKS
                 block = self._sample(start_s + (block_start + np.arange(BLOCK_TICKS)) * step_s)
+
+    def _chase(self, stream: CommandStream, log_file: TickLog | None) -> None:
+        """Each tick's show time from the master (`show_time`): hold, move there, follow (module docstring)."""
+        end_s = self._show_span()[1]
+        stream.start()
+        stream.reschedule(restart_time=True)
+        dt = self.rig.dt
+        move, move_from, last = None, 0.0, None  # the planned move and its start; (clock, show time) last followed
+        show_t = -math.inf  # before the first lock: the log's t_s and on_tick say -inf
+        while True:
+            tick = stream.wait()
+            # The master's time at the tick's deadline, not at its late start: the show's steps stay one tick
+            # apart, as the limiter plans them (a late tick's jittered time would read as a jump in speed).
+            now = stream.t0 + tick.t_s - tick.lateness_s
+            chase = self.show_time.at(now)
+            if chase.stopped is not None:
+                self.report.master_stopped = chase.stopped
+                break
+            if chase.show_t is None:  # not locked: to rest where it is
+                target, move, last = stream.brake_target(), None, None
+            else:
+                show_t = chase.show_t
+                if last is None or abs(show_t - (last[1] + now - last[0])) > JUMP_TICKS * dt:
+                    move, move_from = self._move_to(stream, show_t), now
+                last = (now, show_t)
+                k = 0 if move is None else round((now - move_from) / dt)
+                if move is not None and k < len(move):
+                    target = move[k]
+                else:
+                    move, target = None, self._sample(np.array([show_t]))[0]
+            command = stream.tick(target)
+            self._account(tick, show_t if math.isfinite(show_t) else self.report.show_time_s, command, target)
+            self._note_faults(stream.state)
+            if log_file:
+                log_file.row(show_t, tick.late, command, stream.state.position, now)
+            if self.on_tick and chase.show_t is not None:  # a show time to tell (not while waiting)
+                self.on_tick(self.report, show_t)
+            if self.stop_request.signum is not None:
+                self.report.stopped_by = self.stop_request.signum
+                break
+            if move is None and show_t >= end_s:
+                return
+        self._end_show()
+        stream.brake(on_tick=None if log_file is None else
+                     lambda brake_tick, cmd: log_file.row(show_t, False, cmd, stream.state.position,
+                                                         stream.t0 + brake_tick.t_s - brake_tick.lateness_s))
+
+    def _move_to(self, stream: CommandStream, show_t: float) -> np.ndarray:
+        """(N, J) rad: the soft start's move from the last command to where the show will be when it ends, the
+        master running on at one second a second from `show_t` now (its length and its end found together)."""
+        n = 1
+        for _ in range(4):
+            target = self._sample(np.array([show_t + (n - 1) * self.rig.dt]))[0]
+            path = stream.soft_start(target, speed_fraction=self.options.soft_start_fraction)
+            if len(path) == n:
+                break
+            n = len(path)
+        return path
 
     def _account(self, tick, show_t: float, command, target) -> None:
         r = self.report

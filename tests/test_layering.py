@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 OURS = ("kinematics", "skin_preview", "controller", "sim")
 
 #: Feature packages under controller/ (DESIGN's row "controller/live/, calibration/, gltf/, later audio/, bake/").
-FEATURES = ("live", "calibration", "gltf", "audio", "bake", "dmx")
+FEATURES = ("live", "calibration", "gltf", "audio", "bake", "dmx", "timecode")
 
 #: layer -> the layers it may import (itself included).
 ALLOWED: dict[str, frozenset[str]] = {

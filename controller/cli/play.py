@@ -15,6 +15,7 @@ from pathlib import Path
 
 from controller.cli.audio_options import add_audio_arguments, list_audio_devices
 from controller.cli.backends import add_backend_arguments, make_backend
+from controller.cli.timecode_options import add_timecode_arguments, check_timecode_arguments, open_timecode
 from controller.cli.dmx_options import add_dmx_arguments, chain_ticks, open_dmx, report_dmx
 
 #: Held at the present pose before the soft start when sound plays: the device's buffer (30 ms) is already
@@ -40,6 +41,7 @@ def add_play_parser(sub) -> None:
     add_audio_arguments(play, "play the motion without the show's sound, on the system clock (a machine with no "
                               "sound device)")
     add_dmx_arguments(play)
+    add_timecode_arguments(play)
     play.set_defaults(func=cmd_play)
 
 
@@ -75,16 +77,20 @@ def cmd_play(args) -> int:
     end = total if args.end is None else args.end
     if not 0 <= args.start <= end <= total + 1e-9:
         raise ConfigError([f"--from/--to: {args.start:g}..{end:g} s must lie within the show's 0..{total:g} s"])
+    check_timecode_arguments(args, show)
     soundtrack = _soundtrack(args, show)  # decoded before anything opens: a bad file moves nothing
     dmx = open_dmx(args, show)  # a bad --dmx is exit 2 before anything moves
-    with _playback(args, soundtrack, show.rig) as playback:  # no sound device: exit 2, nothing moved
+    # No sound device, or a timecode port that cannot open: exit 2, nothing moved.
+    with _playback(args, soundtrack, show.rig) as playback, open_timecode(args, show) as timecode:
         options = PlayOptions(speed=args.speed, start_s=args.start, end_s=end, loops=args.loops,
                               lead_s=AUDIO_LEAD_S if playback else 0.0)
         backend = make_backend(args.backend, show.rig, port=args.port, baudrate=args.baud)
         clock = playback.clock if playback else SimulatedClock() if args.fast else MonotonicClock()
         progress = None if args.quiet else _Progress(show, end)
         player = Player(show, backend, clock=clock, options=options, log_path=args.log,
-                        on_tick=chain_ticks(dmx and dmx.on_tick, progress.update if progress else None),
+                        on_tick=chain_ticks(dmx and dmx.on_tick, timecode.on_tick,
+                                            progress.update if progress else None),
+                        show_time=timecode.source,
                         on_show_start=soundtrack.start_at if playback else None,
                         on_show_end=soundtrack.mute if playback else None)
         try:
@@ -103,6 +109,7 @@ def cmd_play(args) -> int:
     if report.fault:
         print(f"{show.name}: stopped: {report.fault}", file=sys.stderr)
     how = ("stopped by a fault" if report.fault else
+           f"stopped: {report.master_stopped}" if report.master_stopped else
            "stopped by signal %d" % report.stopped_by if report.stopped_by else "finished")
     report_dmx(show, dmx)
     print(f"{show.name}: {how} at show time {report.show_time_s:.2f} s; {report.ticks} ticks "
