@@ -281,6 +281,11 @@ def plot_title(result: PreflightResult) -> str:
     return f"preflight: {result.show.name} on {result.show.rig.name} ({how})"
 
 
+#: A joint's angle axis spans at least this (deg), centred on its curves: a joint that barely moves shows
+#: a flat line, not its simulation noise blown up to the axis' full height.
+MIN_ANGLE_SPAN_DEG = 4.0
+
+
 def plot_preflight(result: PreflightResult, path, waveform=None, notes=()) -> None:
     """Goal against simulated angle, and torque as a fraction of stall, per moving joint (PNG).
 
@@ -289,6 +294,19 @@ def plot_preflight(result: PreflightResult, path, waveform=None, notes=()) -> No
     waveform : (times (M,) show s, low (M,), high (M,)) the soundtrack's envelope in [-1, 1], drawn in a strip
     under the joint curves on the same time axis; None for a silent show.
     """
+    import matplotlib.pyplot as plt
+
+    fig = preflight_figure(result, waveform, notes)
+    with atomic_path(path) as tmp:
+        # The title in the file's metadata too, where the format has it (PNG's tEXt, PDF's Info).
+        metadata = {"Title": plot_title(result)} if tmp.suffix.lower() in (".png", ".pdf", ".svg") else None
+        fig.savefig(tmp, dpi=110, metadata=metadata)
+    plt.close(fig)
+
+
+def preflight_figure(result: PreflightResult, waveform=None, notes=()):
+    """The matplotlib figure :func:`plot_preflight` saves (the caller closes it): one axis per moving joint,
+    two columns past three joints, each column with its own show-time labels."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -304,37 +322,67 @@ def plot_preflight(result: PreflightResult, path, waveform=None, notes=()) -> No
     first = fig.add_subplot(grid[0, 0])
     axes = np.array([[first if (r, c) == (0, 0) else fig.add_subplot(grid[r, c], sharex=first)
                       for c in range(cols)] for r in range(rows)])
-    for ax, j in zip(axes.flat, moving):
-        joint = rig.joints[j]
-        ax.plot(result.times, np.degrees(result.goals[:, j]), color="0.3", lw=1.2, label="goal")
-        ax.plot(result.times, np.degrees(result.present[:, j]), color="tab:blue", lw=1.2, label="simulated")
-        ax.set_ylabel(f"{joint.name}\ndeg", fontsize=8)
-        tw = ax.twinx()
-        stall = joint.servo.model.stall_torque_nm * joint.servo.gear_ratio
-        tw.plot(result.times, result.torque[:, j] / stall * 100, color="tab:red", lw=0.8, alpha=0.7)
-        tw.set_ylim(-105, 105)
-        tw.set_ylabel("% stall", fontsize=7, color="tab:red")
-        tw.tick_params(labelsize=7)
-        ax.tick_params(labelsize=7)
+    torque_axes = [_plot_joint(ax, result, j) for ax, j in zip(axes.flat, moving)]
     for ax in axes.flat[len(moving):]:
         ax.axis("off")
-    axes.flat[0].legend(fontsize=7, loc="upper right")
-    bottom = axes[-1]
+    lines = axes.flat[0].get_lines() + torque_axes[0].get_lines()  # goal, simulated, torque
+    axes.flat[0].legend(lines, [line.get_label() for line in lines], fontsize=7, loc="upper right")
     if strip:
-        times, low, high = waveform
-        sound = fig.add_subplot(grid[rows, :], sharex=first)
-        sound.fill_between(times, low, high, color="tab:purple", lw=0.4, alpha=0.8)
-        sound.set_ylim(-1.05, 1.05)
-        sound.set_ylabel("audio", fontsize=8)
-        sound.tick_params(labelsize=7)
-        bottom = [sound]
-    for ax in bottom:
-        ax.set_xlabel("show time s", fontsize=8)
+        _plot_sound(fig.add_subplot(grid[rows, :], sharex=first), waveform)
+    _label_time_axes(fig, axes, len(moving), strip)
     shown = list(notes[:3]) + ([f"and {len(notes) - 3} more"] if len(notes) > 3 else [])
     fig.suptitle("\n".join([plot_title(result), *shown]), fontsize=10)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        # The title in the file's metadata too, where the format has it (PNG's tEXt, PDF's Info).
-        metadata = {"Title": plot_title(result)} if tmp.suffix.lower() in (".png", ".pdf", ".svg") else None
-        fig.savefig(tmp, dpi=110, metadata=metadata)
-    plt.close(fig)
+    return fig
+
+
+def _plot_joint(ax, result: PreflightResult, j: int):
+    """Goal and simulated angle on ``ax``, torque on a twin axis (returned)."""
+    joint = result.show.rig.joints[j]
+    goal, present = np.degrees(result.goals[:, j]), np.degrees(result.present[:, j])
+    ax.plot(result.times, goal, color="0.3", lw=1.2, label="goal")
+    ax.plot(result.times, present, color="tab:blue", lw=1.2, label="simulated")
+    ax.set_ylim(*angle_limits(np.concatenate([goal, present])))
+    ax.set_ylabel(f"{joint.name}\ndeg", fontsize=8)
+    tw = ax.twinx()
+    stall = joint.servo.model.stall_torque_nm * joint.servo.gear_ratio
+    tw.plot(result.times, result.torque[:, j] / stall * 100, color="tab:red", lw=0.8, alpha=0.7, label="torque % stall")
+    tw.set_ylim(-105, 105)
+    tw.set_ylabel("% stall", fontsize=7, color="tab:red")
+    tw.tick_params(labelsize=7)
+    ax.tick_params(labelsize=7)
+    return tw
+
+
+def angle_limits(degrees: np.ndarray) -> tuple[float, float]:
+    """A joint axis' y limits (deg): the curves' range with a 5 % margin, widened about its middle to at least
+    :data:`MIN_ANGLE_SPAN_DEG` (a joint held still shows a flat line, not its noise at full height)."""
+    finite = degrees[np.isfinite(degrees)]
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 0.0)
+    middle, half = 0.5 * (lo + hi), max(0.55 * (hi - lo), 0.5 * MIN_ANGLE_SPAN_DEG)
+    return middle - half, middle + half
+
+
+def _plot_sound(sound, waveform) -> None:
+    times, low, high = waveform
+    sound.fill_between(times, low, high, color="tab:purple", lw=0.4, alpha=0.8)
+    sound.set_ylim(-1.05, 1.05)
+    sound.set_ylabel("audio", fontsize=8)
+    sound.tick_params(labelsize=7)
+
+
+def _label_time_axes(fig, axes: np.ndarray, n_moving: int, strip: bool) -> None:
+    """Show-time tick labels under the lowest used axis of every column (sharex hides them elsewhere), and the
+    axis title there; a sound strip spans the columns and carries them itself."""
+    if strip:
+        for ax in axes.flat[:n_moving]:
+            ax.tick_params(labelbottom=False)
+        fig.axes[-1].set_xlabel("show time s", fontsize=8)
+        return
+    rows, cols = axes.shape
+    for c in range(cols):
+        used = [r for r in range(rows) if r * cols + c < n_moving]
+        for r in used:
+            axes[r, c].tick_params(labelbottom=r == used[-1])
+        if used:
+            axes[used[-1], c].set_xlabel("show time s", fontsize=8)

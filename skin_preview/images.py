@@ -26,9 +26,15 @@ from kinematics import ConfigError
 from kinematics.files import atomic_path
 
 __all__ = [
-    "WRITERS", "contact_sheet", "label", "side_by_side", "time_decimals", "time_text", "write_frames", "write_gif",
-    "write_mp4", "write_npz", "write_png",
+    "WRITERS", "contact_sheet", "label", "side_by_side", "text_block", "time_decimals", "time_text", "write_frames",
+    "write_gif", "write_mp4", "write_npz", "write_png",
 ]
+
+#: Labels and text blocks sit on a dark box at this opacity (0..255): legible on the light backdrop and
+#: on the floor alike, while the picture still shows through.
+BOX_ALPHA = 150
+#: Pixels of the dark rule between side-by-side panels.
+PANEL_RULE_PX = 2
 
 
 # --------------------------------------------------------------------------- composition
@@ -44,20 +50,58 @@ def _font(size_px: int):
 
 
 def label(image: np.ndarray, text: str, where: str = "top-left") -> np.ndarray:
-    """A copy of ``image (H, W, 3)`` uint8 with ``text`` in white, outlined in black, in a corner
-    (``top-left`` or ``bottom-left``)."""
+    """A copy of ``image (H, W, 3)`` uint8 with ``text`` in white, outlined in black, on a translucent dark
+    box in a corner (``top-left`` or ``bottom-left``); the letters 1/16 of the height."""
     from PIL import Image, ImageDraw
 
-    im = Image.fromarray(np.ascontiguousarray(image))
-    height = im.height
-    size = max(10, height // 16)
-    margin = max(3, size // 3)
+    im = Image.fromarray(np.ascontiguousarray(image)).convert("RGBA")
+    size = max(10, im.height // 16)
+    margin, stroke, font = max(3, size // 3), max(1, size // 10), _font(size)
+    y = margin if where == "top-left" else im.height - margin - size
+    left, top, right, bottom = ImageDraw.Draw(im).textbbox((margin, y), text, font=font, stroke_width=stroke)
+    pad = max(2, margin // 2)
+    im = _dark_box(im, (left - pad, top - pad, right + pad, bottom + pad))
+    ImageDraw.Draw(im).text((margin, y), text, fill=(255, 255, 255), font=font, stroke_width=stroke,
+                            stroke_fill=(0, 0, 0))
+    return np.asarray(im.convert("RGB"))
+
+
+def _dark_box(im, rect):
+    """``im`` (RGBA) with the rectangle ``(x0, y0, x1, y1)`` darkened (BOX_ALPHA black over it)."""
+    from PIL import Image, ImageDraw
+
+    overlay = Image.new("RGBA", im.size, (0, 0, 0, 0))
+    ImageDraw.Draw(overlay).rectangle(rect, fill=(0, 0, 0, BOX_ALPHA))
+    return Image.alpha_composite(im, overlay)
+
+
+def text_block(image: np.ndarray, rows: Sequence[Sequence[str]], where: str = "top-left",
+               size_px: int | None = None) -> np.ndarray:
+    """A copy of ``image (H, W, 3)`` uint8 with a table of text on a translucent dark box in a corner
+    (``top-left``, ``top-right``, ``bottom-left``, ``bottom-right``): ``rows`` of cells, columns aligned
+    (the first to the left, the others to the right, as numbers). ``size_px`` default: 1/24 of the height."""
+    from PIL import Image, ImageDraw
+
+    im = Image.fromarray(np.ascontiguousarray(image)).convert("RGBA")
+    size = size_px or max(10, im.height // 24)
+    font, margin, stroke = _font(size), max(3, size // 3), max(1, size // 10)
     draw = ImageDraw.Draw(im)
-    font = _font(size)
-    y = margin if where == "top-left" else height - margin - size
-    draw.text((margin, y), text, fill=(255, 255, 255), font=font, stroke_width=max(1, size // 10),
-              stroke_fill=(0, 0, 0))
-    return np.asarray(im)
+    n_cols = max(len(r) for r in rows)
+    widths = [max((draw.textlength(r[c], font=font) for r in rows if c < len(r)), default=0) for c in range(n_cols)]
+    gap, line = size, round(1.25 * size)
+    box_w = int(sum(widths) + gap * (n_cols - 1) + 2 * margin)
+    box_h = int(line * len(rows) + margin)
+    x0 = margin if where.endswith("left") else im.width - margin - box_w
+    y0 = margin if where.startswith("top") else im.height - margin - box_h
+    im = _dark_box(im, (x0, y0, x0 + box_w, y0 + box_h))
+    draw = ImageDraw.Draw(im)
+    for r, cells in enumerate(rows):
+        x, y = x0 + margin, y0 + margin // 2 + r * line
+        for c, cell in enumerate(cells):
+            left = x if c == 0 else x + widths[c] - draw.textlength(cell, font=font)
+            draw.text((left, y), cell, fill=(255, 255, 255), font=font, stroke_width=stroke, stroke_fill=(0, 0, 0))
+            x += widths[c] + gap
+    return np.asarray(im.convert("RGB"))
 
 
 def time_decimals(times: Sequence[float]) -> int:
@@ -73,10 +117,15 @@ def time_text(t: float, decimals: int = 2) -> str:
 
 
 def side_by_side(images: Sequence[np.ndarray], labels: Sequence[str] | None = None) -> np.ndarray:
-    """Panels ``(H, W_i, 3)`` left to right in one ``(H, sum W_i, 3)`` image, each with its label."""
+    """Panels ``(H, W_i, 3)`` left to right in one ``(H, sum W_i, 3)`` image, each with its label (top left),
+    a dark rule of PANEL_RULE_PX where two panels meet."""
     if labels is not None:
         images = [label(im, text) for im, text in zip(images, labels, strict=True)]
-    return np.concatenate(list(images), axis=1)
+    images = [np.array(im) for im in images]
+    for left, right in zip(images, images[1:]):
+        left[:, -(PANEL_RULE_PX // 2 or 1):] = 20
+        right[:, :PANEL_RULE_PX // 2] = 20
+    return np.concatenate(images, axis=1)
 
 
 def contact_sheet(frames: Sequence[np.ndarray], times: Sequence[float], columns: int | None = None,

@@ -18,12 +18,16 @@ The scene (an ``MjSpec`` compiled once per :class:`ShellRenderer`, rendered offs
 - with ``skeleton``: one mocap body per bone carrying a thin capsule from its origin to its tip
   (a sphere for a zero-length bone) and a ball at each jointed bone's origin; the shell is then
   translucent (``SKELETON_SHELL_ALPHA``) so the bones show through;
-- a checkered floor under the rest pose, one directional light and the headlight;
-- a camera with a 3/4 view (``CAMERA_AZIMUTH_DEG`` round from the puppet's front, the root bone's
-  normal, ``CAMERA_ELEVATION_DEG`` up), framing the rest pose's bounding box with a margin.
+- the studio of :mod:`skin_preview.studio`: a floor under the show's lowest point, a key, a fill and
+  a rim light, a gradient backdrop (MuJoCo's skybox), and the key's soft shadow, a floor texture that
+  :meth:`ShellRenderer.render` redraws from the deformed vertices (:mod:`skin_preview.shadow`) and
+  uploads (``mjr_uploadTexture``) before each frame;
+- one camera for the whole run (:mod:`skin_preview.camera`): a preset view (three-quarter front,
+  slightly above, by default) framing ``frame``, the show's deformed shell, at ~70 % of the height.
 
-``RenderOptions.fast`` (the default) turns shadows, reflections and the skybox off and
-multisampling to zero, ~3x faster with EGL on a CPU (Mesa llvmpipe).
+The skin is shaded smoothly: its per-vertex normals (:func:`vertex_normals`, area weighted) are
+computed from each deformed frame. ``RenderOptions.fast`` (the default) turns multisampling and
+reflections off and draws the skeleton with fewer facets; ``shadows=False`` drops the shadow.
 
 Labels, side-by-side panels, contact sheets and the image / video files are
 :mod:`skin_preview.images`.
@@ -31,7 +35,6 @@ Labels, side-by-side panels, contact sheets and the image / video files are
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -41,19 +44,20 @@ import numpy as np
 from kinematics import Rig
 from kinematics.rotation_matrix import quat_from_matrix_impl
 
+from skin_preview.camera import View, framing_points, look_at_points
 from skin_preview.images import side_by_side
 from skin_preview.shell import ShellMesh
 from skin_preview.skinning import skin
+from skin_preview.studio import SHELL_RGB, add_studio
 from skin_preview.weights import bone_distances
 
 __all__ = [
-    "CAMERA_AZIMUTH_DEG", "CAMERA_ELEVATION_DEG", "FOVY_DEG", "FRAME_MARGIN", "SHELL_RGB",
-    "SKELETON_SHELL_ALPHA", "RenderOptions", "ShellRenderer", "framing_points", "render_frames",
-    "vertex_normals",
+    "METHOD_TITLES", "SHELL_RGB", "SKELETON_SHELL_ALPHA", "RenderOptions", "ShellRenderer", "View", "framing_points",
+    "import_mujoco", "puppet_forward", "render_frames", "vertex_normals",
 ]
 
-#: Foam latex, unpainted.
-SHELL_RGB = (0.88, 0.62, 0.46)
+#: What each half of a comparison is called.
+METHOD_TITLES = {"dqs": "DQS", "lbs": "LBS", "nearest": "nearest bone"}
 BONE_RGB = (0.10, 0.30, 0.95)
 JOINT_RGB = (0.95, 0.85, 0.25)
 #: Shell opacity when the skeleton is drawn inside it.
@@ -65,13 +69,6 @@ JOINT_RADIUS_FRACTION = 0.5
 #: Vertices sampled to estimate the shell's thickness (the median needs no more).
 THICKNESS_SAMPLES = 2000
 
-#: 3/4 view: round from the front toward the puppet's right, and up from the horizontal.
-CAMERA_AZIMUTH_DEG = -40.0
-CAMERA_ELEVATION_DEG = 20.0
-FOVY_DEG = 40.0
-#: The rest pose's bounding box fills 1 / FRAME_MARGIN of the image's width or height, leaving
-#: room for limbs that swing out of it.
-FRAME_MARGIN = 1.1
 #: A face normal shorter than this (m^2, twice the area) adds nothing; a vertex whose summed
 #: normal is this short (a collapsed LBS pinch) keeps a zero normal rather than noise.
 DEGENERATE_AREA_M2 = 1e-18
@@ -80,13 +77,12 @@ DEGENERATE_AREA_M2 = 1e-18
 #: bone a few pixels wide looks the same, and llvmpipe draws the skeleton about twice as fast.
 FAST_SLICES, FAST_STACKS = 12, 6
 
-WORLD_UP = np.array([0.0, 0.0, 1.0])
-
 
 @dataclass(frozen=True)
 class RenderOptions:
     """How frames look. ``width`` x ``height`` pixels per panel; ``shell_alpha`` None = 1, or
-    SKELETON_SHELL_ALPHA with the skeleton; ``fast``: no shadows, reflections, skybox or multisampling."""
+    SKELETON_SHELL_ALPHA with the skeleton; ``view``: the camera preset and overrides; ``shadows``: the key
+    light's shadow on the floor; ``fast``: no reflections or multisampling, a coarser skeleton."""
 
     width: int = 640
     height: int = 480
@@ -94,6 +90,8 @@ class RenderOptions:
     shell_alpha: float | None = None
     shell_rgb: tuple[float, float, float] = SHELL_RGB
     fast: bool = True
+    view: View = View()
+    shadows: bool = True
 
     def __post_init__(self):
         for name in ("width", "height"):
@@ -131,61 +129,29 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.divide(n, length, out=np.zeros_like(n), where=length > DEGENERATE_AREA_M2)
 
 
-def _rest_points(rig: Rig, shell: ShellMesh) -> np.ndarray:
-    rest = rig.rest()
-    return np.concatenate([shell.vertices, rest[:, :3, 3], rig.tips(rest)])
-
-
-def framing_points(rig: Rig, shell: ShellMesh, angles=None) -> np.ndarray:
-    """Points ``(N, 3)`` (metres) that a camera frames and the floor sits under: the rest shell
-    and bones, and, given ``angles (T, J)``, the posed bones' ends over all those frames widened by
-    the shell's thickness (so an arm raised above the rest pose stays in the picture)."""
-    points = _rest_points(rig, shell)
-    if angles is None or not rig.n_bones:
-        return points
-    world = rig.forward(np.atleast_2d(np.asarray(angles, dtype=np.float64)))
-    ends = np.concatenate([world[..., :3, 3], rig.tips(world)], axis=-2).reshape(-1, 3)
-    ends = np.unique(np.round(ends, 4), axis=0)  # a 0.1 mm grid: still poses add nothing
-    pad = _thickness(rig, shell) * np.concatenate([np.eye(3), -np.eye(3)])
-    return np.concatenate([points, (ends[:, None, :] + pad[None]).reshape(-1, 3)])
-
-
 def _thickness(rig: Rig, shell: ShellMesh) -> float:
     """Median distance of (a sample of) the rest shell's vertices from the bones, metres."""
     step = max(1, shell.n_vertices // THICKNESS_SAMPLES)
     d = bone_distances(shell.vertices[::step], rig).min(axis=1)
     thick = float(np.median(d)) if len(d) else 0.0
     if thick <= 0.0:  # a shell that lies on its bones: fall back to its size
-        thick = 0.01 * float(np.linalg.norm(np.ptp(_rest_points(rig, shell), axis=0))) or 0.01
+        thick = 0.01 * float(np.linalg.norm(np.ptp(framing_points(rig, shell), axis=0))) or 0.01
     return thick
 
 
-def _camera(points: np.ndarray, forward: np.ndarray, aspect: float) -> tuple[np.ndarray, np.ndarray]:
-    """Camera position (3,) and MuJoCo ``xyaxes`` (6,) of a 3/4 view framing ``points`` (N, 3)."""
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    centre = 0.5 * (lo + hi)
-    fwd = forward - (forward @ WORLD_UP) * WORLD_UP
-    fwd = fwd / np.linalg.norm(fwd) if np.linalg.norm(fwd) > 1e-6 else np.array([1.0, 0.0, 0.0])
-    az, el = math.radians(CAMERA_AZIMUTH_DEG), math.radians(CAMERA_ELEVATION_DEG)
-    side = np.cross(WORLD_UP, fwd)
-    horizontal = math.cos(az) * fwd + math.sin(az) * side
-    z = math.cos(el) * horizontal + math.sin(el) * WORLD_UP  # from the target toward the camera
-    x = np.cross(WORLD_UP, z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    rel = points - centre
-    px, py, pz = rel @ x, rel @ y, rel @ z
-    tan_v = math.tan(math.radians(FOVY_DEG) / 2.0)
-    tan_h = tan_v * aspect
-    distance = float(np.max(np.maximum(pz + FRAME_MARGIN * np.abs(px) / tan_h, pz + FRAME_MARGIN * np.abs(py) / tan_v)))
-    distance = max(distance, float(np.max(pz)) + 1e-3)
-    return centre + distance * z, np.concatenate([x, y])
+def puppet_forward(rig: Rig) -> np.ndarray:
+    """The puppet's front (3,): its root bone's normal at rest (x when it has no bones)."""
+    return rig.rest()[0, :3, 1] if rig.n_bones else np.array([1.0, 0.0, 0.0])
 
 
 # --------------------------------------------------------------------------- scene
 
 
-def _import_mujoco():
+def import_mujoco():
+    """MuJoCo, imported with a headless GL backend chosen (EGL when there is no display and no MUJOCO_GL).
+
+    The preview imports it before it opens its output file, so a signal during the (half-second) import
+    does not land inside a C extension's initialisation."""
     # As sim.model.ensure_headless_gl (skin_preview may import only kinematics): EGL when there is
     # no display and the user chose no backend; it must be set before mujoco is first imported.
     if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
@@ -195,7 +161,17 @@ def _import_mujoco():
     return mujoco
 
 
+def _vertex_spacing(shell: ShellMesh) -> float:
+    """The shell's median edge length at rest, m (a sample of its faces; 1 cm for a shell without faces)."""
+    faces = shell.faces[:: max(1, len(shell.faces) // THICKNESS_SAMPLES)]
+    if not len(faces):
+        return 0.01
+    v = shell.vertices
+    return float(np.median(np.linalg.norm(v[faces[:, 0]] - v[faces[:, 1]], axis=1))) or 0.01
+
+
 def _build_spec(rig: Rig, shell: ShellMesh, options: RenderOptions, frame: np.ndarray, mujoco):
+    """The preview's MjSpec and its floor shadow (None without ``options.shadows``)."""
     spec = mujoco.MjSpec()
     spec.modelname = f"{rig.name}_shell_preview"
     lo, hi = frame.min(axis=0), frame.max(axis=0)
@@ -205,30 +181,16 @@ def _build_spec(rig: Rig, shell: ShellMesh, options: RenderOptions, frame: np.nd
     vis = spec.visual
     vis.global_.offwidth = int(options.width)  # the offscreen buffer: one panel
     vis.global_.offheight = int(options.height)
-    vis.global_.fovy = FOVY_DEG
-    vis.headlight.ambient = [0.35, 0.35, 0.35]
-    vis.headlight.diffuse = [0.45, 0.45, 0.45]
-    vis.headlight.specular = [0.05, 0.05, 0.05]
     if options.fast:
         vis.quality.offsamples = 0
         vis.quality.numslices, vis.quality.numstacks = FAST_SLICES, FAST_STACKS
-
-    spec.add_texture(name="floor", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
-                     rgb1=[0.42, 0.44, 0.47], rgb2=[0.34, 0.36, 0.39], width=64, height=64)
-    cell = 10.0 ** math.floor(math.log10(size / 4.0))  # a round cell size: 1 cm, 10 cm, 1 m
-    spec.add_material(name="floor", textures=["", "floor"], texrepeat=[1.0 / (2 * cell)] * 2, texuniform=True,
-                      reflectance=0.0)
+    forward = puppet_forward(rig)
+    shadow = add_studio(spec, frame, forward, options.shadows, mujoco, texel_m=_vertex_spacing(shell),
+                        n_vertices=shell.n_vertices)
+    camera = look_at_points(frame, forward, options.width / options.height, options.view)
+    vis.global_.fovy = camera.fovy_deg
+    spec.worldbody.add_camera(name="preview", pos=camera.pos, xyaxes=camera.xyaxes, fovy=camera.fovy_deg)
     world = spec.worldbody
-    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3 * size, 3 * size, 0.1 * size],
-                   pos=[spec.stat.center[0], spec.stat.center[1], lo[2]], material="floor", contype=0, conaffinity=0)
-    rest = rig.rest()
-    forward = rest[0, :3, 1] if rig.n_bones else np.array([1.0, 0.0, 0.0])
-    sun = -(0.5 * forward + 0.3 * np.cross(WORLD_UP, forward) + WORLD_UP)
-    world.add_light(name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=sun / np.linalg.norm(sun),
-                    pos=spec.stat.center + 2 * size * WORLD_UP, diffuse=[0.55, 0.55, 0.55],
-                    specular=[0.1, 0.1, 0.1], castshadow=not options.fast)
-    pos, xyaxes = _camera(frame, forward, options.width / options.height)
-    world.add_camera(name="preview", pos=pos, xyaxes=xyaxes, fovy=FOVY_DEG)
 
     V = shell.n_vertices
     spec.add_skin(name="shell", vert=shell.vertices.astype(np.float32).ravel().tolist(),
@@ -247,7 +209,7 @@ def _build_spec(rig: Rig, shell: ShellMesh, options: RenderOptions, frame: np.nd
             if bone.joint >= 0 or bone.length <= bone_r:
                 body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[joint_r, 0, 0], rgba=[*JOINT_RGB, 1.0],
                               contype=0, conaffinity=0)
-    return spec
+    return spec, shadow
 
 
 def _gl_context_class(mujoco):
@@ -280,7 +242,7 @@ class ShellRenderer:
     """
 
     def __init__(self, rig: Rig, shell: ShellMesh, options: RenderOptions | None = None, frame=None):
-        mujoco = _import_mujoco()
+        mujoco = import_mujoco()
         self._mujoco = mujoco
         self._gl = self._context = None
         self.rig, self.shell = rig, shell
@@ -288,7 +250,13 @@ class ShellRenderer:
         frame = framing_points(rig, shell) if frame is None else np.asarray(frame, dtype=np.float64)
         if frame.ndim != 2 or frame.shape[1:] != (3,) or len(frame) == 0 or not np.all(np.isfinite(frame)):
             raise ValueError(f"frame: expected finite points of shape (N, 3), N >= 1, got {frame.shape}")
-        self.model = _build_spec(rig, shell, self.options, frame, mujoco).compile()
+        spec, self._shadow = _build_spec(rig, shell, self.options, frame, mujoco)
+        self.model = spec.compile()
+        if self._shadow is not None:
+            texture = self.model.texture("shadow")
+            size = self._shadow.rows * self._shadow.cols * 3
+            self._shadow_texels = slice(int(texture.adr[0]), int(texture.adr[0]) + size)
+            self._shadow_id = texture.id
         self.data = mujoco.MjData(self.model)
         self._mocap = (np.array([self.model.body_mocapid[self.model.body(f"bone:{b.name}").id] for b in rig.bones])
                        if self.options.skeleton else None)
@@ -303,9 +271,9 @@ class ShellRenderer:
             raise RuntimeError(f"offscreen rendering is unavailable ({type(exc).__name__}: {exc}); install an EGL "
                                "driver (Mesa libegl1) or set MUJOCO_GL=osmesa") from exc
         self._scene = mujoco.MjvScene(self.model, maxgeom=max(100, 2 * self.model.ngeom))
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False  # no light casts one: skin_preview.shadow
         if self.options.fast:
-            for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX"):
-                self._scene.flags[getattr(mujoco.mjtRndFlag, flag)] = False
+            self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         self._option = mujoco.MjvOption()
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
@@ -357,6 +325,9 @@ class ShellRenderer:
                                mujoco.mjtCatBit.mjCAT_ALL, scene)
         scene.skinvert[:] = v.astype(np.float32).ravel()
         scene.skinnormal[:] = vertex_normals(v, self.shell.faces).astype(np.float32).ravel()
+        if self._shadow is not None:
+            self.model.tex_data[self._shadow_texels] = self._shadow.image(v).ravel()
+            mujoco.mjr_uploadTexture(self.model, self._context, self._shadow_id)
         mujoco.mjr_render(self._rect, scene, self._context)
         mujoco.mjr_readPixels(self._pixels, None, self._rect, self._context)
         return np.flipud(self._pixels).copy()  # OpenGL's rows run bottom to top
@@ -371,20 +342,21 @@ def render_frames(rig: Rig, shell: ShellMesh, angles, methods: Sequence[str] = (
     """Render poses one frame at a time (a generator: frames are not all kept).
 
     angles : (T, J) float, radians. methods : skinning methods; two or more give side-by-side
-    panels labelled with the method, ``(H, len(methods) W, 3)``. ``frame (N, 3)``: the points to
-    frame, default :func:`framing_points` over all of ``angles`` (one fixed camera for the whole run).
+    panels labelled with the method (:data:`METHOD_TITLES`), ``(H, len(methods) W, 3)``. ``frame (N, 3)``:
+    the points to frame, default :func:`framing_points` over all of ``angles`` (one fixed camera for the whole run).
     ``on_frame(i)`` is called after frame i (for a progress bar). Poses are skinned ``chunk`` frames
     at a time.
     """
     angles = np.atleast_2d(np.asarray(angles, dtype=np.float64))
     rest = rig.rest()
-    frame = framing_points(rig, shell, angles) if frame is None else frame
+    frame = np.concatenate([framing_points(rig, shell, angles, m) for m in methods]) if frame is None else frame
+    titles = [METHOD_TITLES.get(m, m) for m in methods]
     with ShellRenderer(rig, shell, options, frame) as renderer:
         for start in range(0, len(angles), chunk):
             posed = rig.forward(angles[start:start + chunk])
             deformed = [skin(shell.vertices, shell.bone_indices, shell.bone_weights, rest, posed, m) for m in methods]
             for k in range(len(posed)):
                 panels = [renderer.render(d[k], posed[k]) for d in deformed]
-                yield panels[0] if len(panels) == 1 else side_by_side(panels, list(methods))
+                yield panels[0] if len(panels) == 1 else side_by_side(panels, titles)
                 if on_frame is not None:
                     on_frame(start + k)

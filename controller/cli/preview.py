@@ -9,6 +9,11 @@ The output's suffix picks what `preview` writes:
          Every frame of a .png, .gif, .mp4 and of a sheet carries its show time ("t = 3.10 s", bottom
          left). --curves adds under each .png / .gif / .mp4 frame a strip of the moving joints' curves
          (degrees against show time, on one axis) with a playhead at the frame's time.
+         One camera for the whole run (PNG, sheet, GIF, MP4 alike): --camera three-quarter (front
+         right, slightly above; or front, side, top) framing the shell over the whole show at ~70 %
+         of the height; --fov DEG, --distance M override it. A studio: key, fill and rim light, the
+         key's soft shadow on the floor (--no-shadows: none), a grey gradient backdrop.
+         --compare lbs without --at renders the moment the two methods differ most (and says when).
   .npz   no rendering: vertices (F, V, 3) float32, the deformed shell; times (F,) s; faces (n, 3)
          int32; angles (F, J) rad; joint_names; method (and with --compare: compare_vertices,
          compare_method); the whole show at --fps, or one frame with --at
@@ -27,12 +32,17 @@ import sys
 import time
 from pathlib import Path
 
+from controller.cli.preview_frames import frame_times
+
 METHODS = ("dqs", "lbs", "nearest")  # skin_preview.skinning.METHODS, without importing it here
 WEIGHT_METHODS = ("nearest", "blend", "from-file")
 SUFFIXES = (".png", ".gif", ".mp4", ".npz", ".glb", ".gltf")
 GLTF_SUFFIXES = (".glb", ".gltf")
 DEFAULT_FPS = 20.0
 DEFAULT_SIZE = "640x480"
+CAMERAS = ("three-quarter", "front", "side", "top")  # skin_preview.camera.CAMERA_PRESETS, default first
+RENDER_FLAGS = (("--camera", "camera", CAMERAS[0]), ("--fov", "fov", None), ("--distance", "distance", None),
+                ("--no-shadows", "no_shadows", False), ("--report-on-image", "report_on_image", False))
 #: Frames a show may be cut into: 10 minutes at 60 fps. More is a typo in --fps.
 MAX_FRAMES = 36000
 
@@ -52,7 +62,8 @@ def add_preview_parser(sub) -> None:
     preview.add_argument("--weights", choices=WEIGHT_METHODS,
                          help="skin weights instead of the rig's `shell.weights` (from-file: see `weights`)")
     preview.add_argument("--at", type=float, metavar="T", help="show time of a .png or .npz frame, s "
-                                                                 "(default: the middle of the show)")
+                                                                 "(default: the middle of the show; with --compare, "
+                                                                 "where the two methods differ most)")
     preview.add_argument("--sheet", type=int, metavar="N", help="with a .png: a contact sheet of N frames")
     preview.add_argument("--sheet-times", metavar="T,T,...",
                          help="with a .png: a contact sheet at these show times, s (e.g. 3.0,3.1,3.2)")
@@ -71,9 +82,18 @@ def add_preview_parser(sub) -> None:
     preview.add_argument("--size", default=DEFAULT_SIZE, metavar="WxH",
                          help=f"pixels of one panel (default {DEFAULT_SIZE}; --compare doubles the width)")
     preview.add_argument("--skeleton", action="store_true", help="draw the bones inside a translucent shell")
+    preview.add_argument("--camera", choices=CAMERAS, default=CAMERAS[0],
+                         help="the view, framing the whole show (default three-quarter: front right, slightly above)")
+    preview.add_argument("--fov", type=float, metavar="DEG", help="vertical field of view (default 35)")
+    preview.add_argument("--distance", type=float, metavar="M",
+                         help="camera distance from the show's centre, m (default: the puppet fills ~70 %% of the "
+                              "height)")
+    preview.add_argument("--no-shadows", action="store_true", help="no shadow on the floor (frames ~10-25 %% faster)")
     preview.add_argument("--report", action="store_true",
                          help="print per joint the shell's volume change, collapse and bulge under --method and "
                               "LBS (or --compare) over the show")
+    preview.add_argument("--report-on-image", action="store_true",
+                         help="--report, and its figures for the whole show drawn onto each picture (top right)")
     preview.add_argument("--quiet", action="store_true", help="no progress bar")
     preview.add_argument("--out", required=True, metavar="FILE", help="output: .png, .gif, .mp4, .npz, .glb or .gltf")
     preview.set_defaults(func=cmd_preview)
@@ -121,14 +141,6 @@ def _parse_size(text: str) -> tuple[int, int]:
     if not (16 <= w <= 8192 and 16 <= h <= 8192):
         raise ConfigError([f"--size: {w}x{h}: each side must be 16 .. 8192 pixels"])
     return w, h
-
-
-def frame_times(duration: float, fps: float):
-    """Show times (F,) of an animation: k / fps for k = 0 .. floor(duration * fps)."""
-    import numpy as np
-
-    n = int(math.floor(duration * fps + 1e-9)) + 1
-    return np.arange(n) / fps
 
 
 def _times(args, show, suffix: str):
@@ -252,6 +264,7 @@ def cmd_preview(args) -> int:
 
     out = Path(args.out)
     suffix = _check_out(out, inputs=[p for p in (args.show, args.rig) if p])
+    _check_render_flags(args, suffix)
     if suffix in GLTF_SUFFIXES:
         return _export_gltf(args, out)
     if args.tolerance_deg is not None:
@@ -269,13 +282,20 @@ def cmd_preview(args) -> int:
     shell = shell_for(rig, args.weights)
     angles = show.sample(times)
     methods = [args.method] + ([args.compare] if args.compare else [])
+    if _compare_moment(args, suffix):
+        times = _largest_difference(show, shell, methods, args.fps)
+        angles = show.sample(times)
 
     started = time.perf_counter()
     if suffix == ".npz":
         _write_npz(out, rig, shell, times, angles, methods)
         what = f"{len(times)} frames x {shell.n_vertices} vertices"
     else:
-        count = _render(args, out, suffix, show, shell, times, angles, methods, width, height, sound)
+        from controller.cli.preview_frames import render, report
+
+        figures = report(show, shell, args, print_table=False) if args.report_on_image else None
+        count = render(args, out, suffix, show, shell, times, angles, methods, width, height, sound, figures,
+                       sheet=_sheet_flag(args) is not None)
         elapsed = time.perf_counter() - started
         panel = f"{width * len(methods)}x{height}"
         if args.curves:
@@ -286,9 +306,46 @@ def cmd_preview(args) -> int:
           + (f", with {show.audio.path.name} ({sound[0].shape[1]} ch, {sound[1]} Hz)" if sound else ""))
     if show.audio is not None and sound is None and suffix == ".gif":
         print(f"note: a GIF has no sound; write an .mp4 to hear {show.audio.path.name} with the motion")
-    if args.report:
-        _report(show, shell, args)
+    if args.report or args.report_on_image:
+        from controller.cli.preview_frames import report
+
+        report(show, shell, args)
     return 0
+
+
+def _check_render_flags(args, suffix: str) -> None:
+    """The camera, shadow and on-image options draw pictures: refused for the exports, checked for range."""
+    from kinematics import ConfigError
+
+    if suffix not in (".png", ".gif", ".mp4"):
+        for flag, attr, default in RENDER_FLAGS:
+            if getattr(args, attr) != default:
+                raise ConfigError([f"{flag}: a rendering option, for a .png, .gif or .mp4; a {suffix} holds no "
+                                   f"picture"])
+    if args.fov is not None and not (math.isfinite(args.fov) and 5.0 <= args.fov <= 120.0):
+        raise ConfigError([f"--fov: {args.fov:g} must be degrees in 5 .. 120"])
+    if args.distance is not None and not (math.isfinite(args.distance) and args.distance > 0.0):
+        raise ConfigError([f"--distance: {args.distance:g} must be a positive number of metres"])
+
+
+def _compare_moment(args, suffix: str) -> bool:
+    """A --compare .png without --at or a sheet is rendered where the two methods differ most."""
+    return args.compare is not None and suffix == ".png" and args.at is None and _sheet_flag(args) is None
+
+
+def _largest_difference(show, shell, methods, fps: float):
+    """The show time (1,) where ``methods`` part most over the show sampled at ``fps``, printed."""
+    import numpy as np
+
+    from skin_preview.compare import largest_difference_time, method_differences
+
+    times = frame_times(show.duration, fps)
+    angles = show.sample(times)
+    t = largest_difference_time(show.rig, shell, times, angles, methods)
+    gap = method_differences(show.rig, shell, show.sample(np.array([t])), methods)[0]
+    print(f"{' | '.join(methods)}: rendered at t = {t:.2f} s, where they differ most ({1000 * gap:.1f} mm at the "
+          f"worst vertex; --at T picks another moment)")
+    return np.array([t])
 
 
 def _export_gltf(args, out: Path) -> int:
@@ -322,8 +379,10 @@ def _export_gltf(args, out: Path) -> int:
           f"of {show.duration:g} s: {result.n_keys} rotation keys over {show.rig.n_joints} joints, sampled at "
           f"{fps:g} Hz{thinned} (viewers skin it with linear blending)")
     if args.report:
+        from controller.cli.preview_frames import report
+
         args.fps = fps if args.fps is not None else DEFAULT_FPS
-        _report(show, shell, args)
+        report(show, shell, args)
     return 0
 
 
@@ -353,80 +412,6 @@ def _soundtrack(show, suffix: str, n_frames: int, fps: float):
     track = load_soundtrack(show)
     track.start_at(0.0, 0.0)  # device frame 0 plays show time 0, the first video frame
     return track.render(0, round(n_frames / fps * track.rate)), track.rate
-
-
-def _render(args, out, suffix, show, shell, times, angles, methods, width, height, sound=None) -> int:
-    from kinematics import ConfigError
-    from skin_preview.images import contact_sheet, write_frames, write_png
-    from skin_preview.render import RenderOptions, render_frames
-
-    options = RenderOptions(width=width, height=height, skeleton=args.skeleton)
-    progress = _Progress(len(times), out.name, disable=args.quiet or len(times) < 2)
-    frames = render_frames(show.rig, shell, angles, methods, options, on_frame=progress.advance)
-    try:
-        with progress:
-            if suffix == ".png" and _sheet_flag(args):
-                write_png(out, contact_sheet(list(frames), times))  # the sheet labels each tile with its time
-                return len(times)
-            timed = _timed(frames, times, show, width * len(methods), height, args.curves)
-            if suffix == ".png":
-                write_png(out, next(timed))
-                return 1
-            return write_frames(out, timed, args.fps, audio=sound)
-    except RuntimeError as exc:  # no offscreen GL: one line, and the way out
-        raise ConfigError([f"preview: {exc}; or write the deformed shell with --out FILE.npz"]) from None
-    finally:
-        frames.close()
-
-
-def _timed(frames, times, show, width: int, height: int, curves: bool):
-    """Each frame with its show time drawn in (bottom left) and, with ``curves``, the curve strip under it."""
-    from skin_preview.curves import CurveStrip, strip_height
-    from skin_preview.images import label, time_decimals, time_text
-
-    strip = CurveStrip(show.sample, show.duration, show.rig.joint_names, width, strip_height(height)) if curves else None
-    decimals = time_decimals(times)
-    for frame, t in zip(frames, times):
-        frame = label(frame, time_text(float(t), decimals), where="bottom-left")
-        yield strip.under(frame, float(t)) if strip is not None else frame
-
-
-def _report(show, shell, args) -> None:
-    from rich.console import Console
-
-    from skin_preview.report import artifact_report
-
-    times = frame_times(show.duration, args.fps)
-    reference = args.compare or "lbs"
-    _, table = artifact_report(show.rig, shell, times, show.sample(times), args.method, reference,
-                               title=f"{show.name}: skinning artifacts of the {show.rig.name} shell, {len(times)} frames "
-                                     f"at {args.fps:g} fps; each joint moved alone, then all; min radius and max "
-                                     f"bulge relative to rest")
-    Console(width=None if sys.stdout.isatty() else 140, highlight=False).print(table)
-
-
-class _Progress:
-    """A rich progress bar on stderr, one step per rendered frame; silent off a terminal."""
-
-    def __init__(self, total: int, description: str, disable: bool = False):
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        console = Console(stderr=True)
-        self._progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                                  TimeRemainingColumn(), console=console, transient=True,
-                                  disable=disable or not console.is_terminal)
-        self._task = self._progress.add_task(description, total=total)
-
-    def __enter__(self):
-        self._progress.__enter__()
-        return self
-
-    def __exit__(self, *exc):
-        return self._progress.__exit__(*exc)
-
-    def advance(self, _frame: int) -> None:
-        self._progress.advance(self._task)
 
 
 # --------------------------------------------------------------------------- weights

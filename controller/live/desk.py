@@ -50,7 +50,7 @@ PRESENT_EVERY_S = 0.1    # the present-angle readouts
 SHELL_MOVE_RAD = 1e-4    # re-skin the shell when some joint moved more than this
 WARM_MARGIN_C = 10.0    # a servo this close to the rig's max temperature is shown as warm
 FOLD_ABOVE_JOINTS = 12  # rigs with more joints show their branch folders folded
-SHELL_COLOR = (225, 190, 160)
+SHELL_COLOR = (224, 158, 117)  # skin_preview.studio.SHELL_RGB, as the preview draws the foam
 GHOST_COLOR = (90, 160, 255)
 
 
@@ -370,19 +370,39 @@ class Desk(CalibratePanel, SliderPanel):
     def _build_scene(self) -> None:
         from skin_preview.shell import shell_for
 
+        from controller.live.desk_scene import add_studio
+
         self.shell = shell_for(self.rig)
         faces = np.asarray(self.shell.faces, dtype=np.uint32)
         rest = np.asarray(self.shell.vertices, dtype=np.float32)
         scene = self.server.scene
-        self._shell_mesh = scene.add_mesh_simple("/shell", rest, faces, color=SHELL_COLOR)
+        self._shell_mesh = scene.add_mesh_simple("/shell", rest, faces, color=SHELL_COLOR, cast_shadow=True,
+                                                 receive_shadow=True)
         self._ghost_mesh = scene.add_mesh_simple("/ghost", rest, faces, color=GHOST_COLOR, opacity=0.3,
                                                  cast_shadow=False, receive_shadow=False)
-        lo, hi = rest.min(axis=0), rest.max(axis=0)
-        centre, size = (lo + hi) / 2, float(np.linalg.norm(hi - lo))
-        camera = self.server.initial_camera
-        camera.look_at = tuple(float(c) for c in centre)
-        camera.position = tuple(float(c) for c in centre + np.array([0.6, -0.8, 0.4]) * max(size, 0.1))
         self._shown = {"present": None, "command": None}
+        self._reach = self._reach_points()
+        add_studio(scene, self.rig, self._reach)
+        frame = self.server.gui.add_button("frame puppet", hint="point every page's camera at the puppet")
+        frame.on_click(lambda _: self._do(self._frame_puppet, None))
+        self._frame_puppet()
+
+    def _reach_points(self) -> np.ndarray:
+        """Points (N, 3) the camera frames: the shell at rest and in each of the desk's poses, so a button's
+        pose (an arm raised "up") stays in the picture."""
+        from skin_preview.camera import framing_points
+
+        poses = [np.zeros(self.rig.n_joints)] + [np.nan_to_num(np.asarray(p, dtype=float))  # NaN: left at rest
+                                                 for p in self.controller.poses.values()]
+        return framing_points(self.rig, self.shell, np.array(poses))
+
+    def _frame_puppet(self) -> str:
+        from controller.live.desk_scene import frame_cameras
+
+        present = getattr(self._shell_mesh, "vertices", None)
+        points = self._reach if present is None else np.concatenate([self._reach, np.asarray(present, float)])
+        frame_cameras(self.server, self.rig, points)
+        return "framed the puppet"
 
     def _update_mesh(self, key: str, mesh, angles: np.ndarray) -> None:
         last = self._shown[key]

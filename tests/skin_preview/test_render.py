@@ -45,7 +45,7 @@ def frame(renderer, rig, shell, deg, method="dqs"):
 
 
 def warm_fraction(image):
-    """Pixels of the foam shell's warm colour; the floor is grey and the background black."""
+    """Pixels of the foam shell's warm colour; the floor and the backdrop are neutral grey."""
     rgb = image.astype(int)
     return float(np.mean((rgb[..., 0] > 80) & (rgb[..., 0] - rgb[..., 2] > 40)))
 
@@ -60,7 +60,7 @@ def changed_fraction(a, b, level=30):
 def test_frame_is_not_blank_and_shows_the_shell(renderer, arm3):
     image = frame(renderer, *arm3, [0, 0, 0])
     assert image.shape == (120, 160, 3) and image.dtype == np.uint8
-    assert image.std() > 20.0
+    assert image.std() > 10.0  # a blank frame is one flat colour; the grey studio has little contrast of its own
     assert warm_fraction(image) > 0.01
 
 
