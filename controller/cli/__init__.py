@@ -54,7 +54,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
                "import a skinned glTF model (.glb / .gltf) as a rig, shell mesh, weights and shows"),
     "preview": ("controller.cli.preview", "add_preview_parser",
                 "render or export the puppet's skinned shell over a show"),
-    "weights": ("controller.cli.preview", "add_weights_parser", "compute a rig's skin weights and save them (.npz)"),
+    "weights": ("controller.cli.weights", "add_weights_parser", "compute a rig's skin weights and save them (.npz)"),
     "jaw": ("controller.cli.jaw", "add_jaw_parser", "write a jaw track that follows a voice recording"),
     "bake": ("controller.cli.bake", "add_bake_parser",
              "bake a show into C firmware that plays it on a microcontroller, no computer needed"),

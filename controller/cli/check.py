@@ -66,6 +66,11 @@ def cmd_check(args) -> int:
         from controller.cli.outputs import check_output
 
         check_output("--plot", args.plot, suffixes=PLOT_SUFFIXES, inputs=[path])
+    strain_limit = None
+    if args.strain or args.max_stretch is not None:  # the strain check's module only when asked for
+        from controller.cli.strain import check_strain_arguments
+
+        strain_limit = check_strain_arguments(args, path)
     data, _ = read_yaml(path)  # which kind of file; its problems are told by the loader below
     if data is None:
         raise ConfigError([f"{path.name}: (top level): the file is empty; a rig is a mapping with `name` and "
@@ -86,14 +91,23 @@ def cmd_check(args) -> int:
 
         _console().print(show_report(show, audio))
         _dmx_report(show)
+        status = EXIT_OK
+        if strain_limit is not None:
+            from controller.cli.strain import run_strain_check
+
+            status = run_strain_check(show, strain_limit, args.skinning, _console())
         if args.sim:  # the preflight runs on a simulated clock: the sound is not played, only drawn
-            return _preflight(show, args.plot, audio)
-        return EXIT_OK
+            preflight = _preflight(show, args.plot, audio)
+            return preflight if preflight != EXIT_OK else status
+        return status
     if args.sim:
         raise ConfigError([f"--sim: preflights a show; {path.name} is a rig, not a show: give a show that plays "
                            "on it"])
     if args.rig is not None:
         raise ConfigError([f"--rig: the rig to check a show against; {path.name} is a rig, not a show"])
+    if strain_limit is not None:
+        raise ConfigError([f"--strain: skins the shell through a show; {path.name} is a rig, not a show: give a "
+                           "show that plays on it"])
     rig = load_rig(path)
     _console().print(rig_table(rig))
     return EXIT_OK
@@ -189,4 +203,12 @@ def add_check_parser(sub) -> None:
                             "rig's `preflight:` block is crossed")
     check.add_argument("--plot", metavar="PNG",
                        help="with --sim: draw goal vs simulated angle and torque per joint (.png, .pdf, .svg, ...)")
+    check.add_argument("--strain", action="store_true",
+                       help="also skin the shell through the show and report per bone region the worst stretch and "
+                            "compression and when; exit 1 when one goes past --max-stretch (or below its inverse)")
+    check.add_argument("--max-stretch", type=float, default=None, metavar="RATIO",
+                       help="with --strain: the largest allowed stretch ratio, > 1 (default 1.3); compression "
+                            "below 1 / RATIO fails too")
+    check.add_argument("--skinning", choices=("dqs", "lbs"), default="dqs",
+                       help="with --strain: the skinning the shell is deformed by (default dqs)")
     check.set_defaults(func=cmd_check)
