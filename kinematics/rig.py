@@ -89,13 +89,32 @@ class Bone:
 
 
 @dataclass(frozen=True)
+class ShellPart:
+    """One primitive of a sculpted shell, in its bone's rest frame (kinematics/shell_file.py has the shapes)."""
+
+    bone: str
+    shape: str                         # "sphere" | "ellipsoid" | "capsule" | "cone"
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    radius_m: float | None = None      # sphere, capsule; a cone's at offset_m
+    radii_m: tuple[float, float, float] | None = None  # ellipsoid semi-axes along tangent, normal, binormal
+    end_radius_m: float | None = None  # a cone's at to_m
+    to_m: tuple[float, float, float] | None = None     # capsule and cone end point
+    carve: bool = False                # subtracted, not added
+
+
+@dataclass(frozen=True)
 class Shell:
-    """Where the puppet's skin comes from: a mesh file, or a generated tube."""
+    """Where the puppet's skin comes from: a mesh file, a generated tube, or a sculpt of primitives."""
 
     mesh: Path | None
-    generate: str | None
+    generate: str | None               # None (mesh) | "tube" | "sculpt"
     weights: str
-    radius_m: float = 0.02  # of a generated tube
+    radius_m: float = 0.02             # of a generated tube, for bones not in radius_by_bone
+    radius_by_bone: tuple[tuple[str, float], ...] = ()
+    taper: float = 0.0                 # a tube bone's radius at its tip is (1 - taper) of its joint's
+    parts: tuple[ShellPart, ...] = ()  # of a sculpt
+    blend_m: float = 0.01              # the sculpt's smooth-union radius
+    cell_m: float = 0.004              # the sculpt's meshing cell
 
 
 @dataclass(frozen=True)

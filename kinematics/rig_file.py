@@ -14,11 +14,12 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .config import ConfigError, pydantic_problems, read_yaml
-from .rig import AXIS_NAMES, Bone, Joint, Preflight, Rig, Servo, Shell, rotation_about
+from .rig import AXIS_NAMES, Bone, Joint, Preflight, Rig, Servo, Shell, ShellPart, rotation_about
 from .servos import SERVO_MODELS
+from .shell_file import DEFAULT_RADIUS_M, ShellSpec, check_shell
 
 #: How far hand-written root axes may be from unit length and orthogonal (dot product)
 #: before the rig is refused. Loose enough for `0.7071`, tight enough to catch a typo;
@@ -78,19 +79,6 @@ class BusSpec(_Spec):
         if baud not in BAUDRATES:
             raise ValueError(f"{baud} is not a Dynamixel baud rate (allowed: {', '.join(map(str, BAUDRATES))})")
         return baud
-
-
-class ShellSpec(_Spec):
-    mesh: str | None = None
-    generate: Literal["tube"] | None = None
-    radius_m: float = Field(default=0.02, gt=0, le=1)
-    weights: Literal["nearest", "blend", "from-file"] = "blend"
-
-    @model_validator(mode="after")
-    def _one_source(self):
-        if (self.mesh is None) == (self.generate is None):
-            raise ValueError("give exactly one of `mesh: <file>` or `generate: tube`")
-        return self
 
 
 class PreflightSpec(_Spec):
@@ -177,7 +165,7 @@ def _check(spec: RigSpec, name: str) -> list[str]:
         problems += _check_frame(bone, where)
         if bone.joint is not None:
             problems += _check_joint(bone.joint, f"{where}.joint")
-    return problems
+    return problems + check_shell(spec.shell, [b.name for b in spec.bones], name)
 
 
 def _valid(model, data):
@@ -409,13 +397,20 @@ def _build(spec: RigSpec, path: Path) -> Rig:
     shell = None
     if spec.shell is not None:
         mesh = (path.parent / spec.shell.mesh).resolve() if spec.shell.mesh else None
-        shell = Shell(mesh=mesh, generate=spec.shell.generate, weights=spec.shell.weights,
-                      radius_m=spec.shell.radius_m)
+        shell = _build_shell(spec.shell, mesh)
     return Rig(name=spec.name, path=path, control_rate_hz=spec.control_rate_hz, on_stop=spec.on_stop,
                on_fault=spec.on_fault, bus_port=spec.bus.port, bus_baudrate=spec.bus.baudrate,
                max_temperature_c=spec.bus.max_temperature_c,
                bones=tuple(bones), joints=tuple(joints), shell=shell,
                preflight=Preflight(**spec.preflight.model_dump()))
+
+
+def _build_shell(spec: ShellSpec, mesh: Path | None) -> Shell:
+    radius = spec.radius_m if isinstance(spec.radius_m, float | int) else DEFAULT_RADIUS_M
+    by_bone = tuple(spec.radius_m.items()) if isinstance(spec.radius_m, dict) else ()
+    parts = tuple(ShellPart(**p.model_dump()) for p in spec.parts or ())
+    return Shell(mesh=mesh, generate=spec.generate, weights=spec.weight_method, radius_m=float(radius),
+                 radius_by_bone=by_bone, taper=spec.taper, parts=parts, blend_m=spec.blend_m, cell_m=spec.cell_m)
 
 
 def _build_joint(j: JointSpec, index: int, bone: int) -> Joint:

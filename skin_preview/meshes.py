@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ZERO_LENGTH_M", "JOIN_ATOL_M", "STRAIGHT_ANGLE_RAD", "UNIT_MISMATCH_RATIO", "tube", "load_mesh"]
+__all__ = ["ZERO_LENGTH_M", "JOIN_ATOL_M", "STRAIGHT_ANGLE_RAD", "UNIT_MISMATCH_RATIO", "bone_radii", "tube",
+           "load_mesh"]
 
 log = logging.getLogger(__name__)
 
@@ -101,12 +102,13 @@ def _chains(rig, rest: np.ndarray) -> tuple[list[list[int]], list[int]]:
     return chains, points
 
 
-def _capsule(centers: np.ndarray, t: np.ndarray, u: np.ndarray, radius: float,
+def _capsule(centers: np.ndarray, t: np.ndarray, u: np.ndarray, radii: np.ndarray,
              ring_segments: int, cap_rings: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A closed surface of revolution: hemispheres of ``radius`` capping a tube through ``centers``.
+    """A closed surface of revolution: a tube through ``centers`` capped by hemispheres (a rounded cone).
 
     centers : (n_rings, 3) ring centres along the axis ``t`` (unit (3,)), first to last; ``u`` (3,)
         a unit vector perpendicular to ``t`` where each ring's vertex 0 lies. One centre gives a sphere.
+    radii : (n_rings,) ring radii, metres; the caps are hemispheres of the first and the last.
     Returns vertices (V, 3), faces (F, 3) (outward, counter-clockwise), normals (V, 3), with
     V = 2 + ring_segments * (n_rings + 2 cap_rings) and F = 2 ring_segments (n_rings + 2 cap_rings).
     """
@@ -114,19 +116,25 @@ def _capsule(centers: np.ndarray, t: np.ndarray, u: np.ndarray, radius: float,
     a = 2.0 * np.pi * np.arange(ring_segments) / ring_segments
     radial = np.cos(a)[:, None] * u + np.sin(a)[:, None] * v  # (S, 3)
     phi = 0.5 * np.pi * np.arange(1, cap_rings + 1) / (cap_rings + 1)  # latitudes from the equator
-    # Profile of the rings, pole to pole: axial offset from its end centre, ring radius, axial normal.
+    r0, r1 = float(radii[0]), float(radii[-1])
+    # The side's outward normal leans back along the axis by the profile's slope (a cone's normal).
+    x = (centers - centers[0]) @ t
+    slope = np.gradient(radii, x) if len(centers) > 1 else np.zeros(1)
+    side_nrm = 1.0 / np.sqrt(1.0 + slope**2)
+    # Profile of the rings, pole to pole: centre, ring radius, axial and radial parts of the normal.
     start, end = centers[0], centers[-1]
     ring_c = np.concatenate([
-        start - radius * np.sin(phi[::-1])[:, None] * t,
+        start - r0 * np.sin(phi[::-1])[:, None] * t,
         centers,
-        end + radius * np.sin(phi)[:, None] * t,
+        end + r1 * np.sin(phi)[:, None] * t,
     ])
-    ring_rho = np.concatenate([np.cos(phi[::-1]), np.ones(len(centers)), np.cos(phi)])
-    ring_nt = np.concatenate([-np.sin(phi[::-1]), np.zeros(len(centers)), np.sin(phi)])
+    ring_rho = np.concatenate([r0 * np.cos(phi[::-1]), radii, r1 * np.cos(phi)])
+    ring_nt = np.concatenate([-np.sin(phi[::-1]), -slope * side_nrm, np.sin(phi)])
+    ring_nr = np.concatenate([np.cos(phi[::-1]), side_nrm, np.cos(phi)])
     n_rings = len(ring_c)
-    ring_pos = ring_c[:, None, :] + radius * ring_rho[:, None, None] * radial[None]
-    ring_nrm = ring_nt[:, None, None] * t + ring_rho[:, None, None] * radial[None]
-    vertices = np.concatenate([(start - radius * t)[None], ring_pos.reshape(-1, 3), (end + radius * t)[None]])
+    ring_pos = ring_c[:, None, :] + ring_rho[:, None, None] * radial[None]
+    ring_nrm = ring_nt[:, None, None] * t + ring_nr[:, None, None] * radial[None]
+    vertices = np.concatenate([(start - r0 * t)[None], ring_pos.reshape(-1, 3), (end + r1 * t)[None]])
     normals = np.concatenate([-t[None], ring_nrm.reshape(-1, 3), t[None]])
 
     S = ring_segments
@@ -146,27 +154,46 @@ def _capsule(centers: np.ndarray, t: np.ndarray, u: np.ndarray, radius: float,
     return vertices, faces, normals
 
 
+def bone_radii(rig, radius: float = 0.02, bone_radius=None) -> np.ndarray:
+    """(B,) float64 each bone's tube radius at its joint: ``bone_radius[name]`` where named, else ``radius``.
+
+    Raises ValueError on a name that is no bone of the rig, or a radius that is not a positive number.
+    """
+    radii = np.full(rig.n_bones, float(radius))
+    for name, r in dict(bone_radius or {}).items():
+        if name not in rig.bone_names:
+            raise ValueError(f"bone_radius: no bone named {name!r} (allowed: {', '.join(rig.bone_names)})")
+        radii[rig.bone_names.index(name)] = float(r)
+    if not np.all(np.isfinite(radii)) or np.any(radii <= 0.0):
+        raise ValueError(f"radius: expected positive numbers of metres, got {radius!r} and {bone_radius!r}")
+    return radii
+
+
 def tube(rig, radius: float = 0.02, ring_segments: int = 16, rings_per_bone: int = 8,
-         cap_rings: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A smooth, closed foam sleeve of ``radius`` around the bones in the rest pose.
+         cap_rings: int | None = None, *, taper: float = 0.0,
+         bone_radius=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A smooth, closed foam sleeve around the bones in the rest pose, thick at the joints.
 
     Bones are grouped into straight chains: a bone that starts at its parent's tip (through
     zero-length pivot bones) and runs on in the same direction continues the parent's chain.
-    Each chain is one capsule: rings of ``ring_segments`` vertices at ``rings_per_bone`` even
+    Each chain is one rounded cone: rings of ``ring_segments`` vertices at ``rings_per_bone`` even
     steps along every bone of the chain (so a ring lies exactly at each joint), closed by
-    hemispheres at both ends. Where a chain bends, branches, or a bone is attached off its
-    parent's tip (the face parts of ``head.yaml``), the next bone starts a new capsule: the
-    capsules overlap at the joint, and their union is a rounded joint (the surface at distance
-    ``radius`` from the bones). Each capsule is a separate closed component; the components are
-    not merged into one surface. A zero-length bone at no end of a bone of length gets a sphere.
+    hemispheres at both ends. Along bone ``b`` the ring at fraction ``s`` of its length (0 at its
+    joint, 1 at its tip) has radius ``r_b (1 - taper s)``: thickest at the joint, tapering toward the
+    tip, where the next bone's joint ring (``r_child``) swells again; the chain's last ring, at its
+    last bone's tip, is ``r_b (1 - taper)``. ``r_b`` is ``bone_radius[name]``, else ``radius``.
+    Where a chain bends, branches, or a bone is attached off its parent's tip (the face parts of
+    ``head.yaml``), the next bone starts a new rounded cone: they overlap at the joint, and their
+    union is a rounded joint. Each is a separate closed component; the components are not merged
+    into one surface. A zero-length bone at no end of a bone of length gets a sphere of its radius.
 
     Parameters
     ----------
     rig : kinematics.Rig
         The rig; its rest pose ``rig.rest()`` places the tube.
     radius : float
-        Tube radius in metres, > 0. Every rest-pose vertex lies at this distance from the
-        nearest bone segment of its capsule.
+        Radius in metres, > 0, of bones not in ``bone_radius``. With ``taper=0`` every rest-pose
+        vertex lies at this distance from the nearest bone segment of its capsule.
     ring_segments : int
         Vertices per ring, >= 3.
     rings_per_bone : int
@@ -174,6 +201,10 @@ def tube(rig, radius: float = 0.02, ring_segments: int = 16, rings_per_bone: int
     cap_rings : int, optional
         Rings on each hemisphere between its equator and its pole, >= 1; default
         ``max(2, ring_segments // 4)``.
+    taper : float
+        In [0, 1): how much of its radius a bone loses from its joint to its tip (0: a capsule).
+    bone_radius : mapping of str to float, optional
+        Radius at the joint, metres, per bone name.
 
     Returns
     -------
@@ -183,16 +214,18 @@ def tube(rig, radius: float = 0.02, ring_segments: int = 16, rings_per_bone: int
         Triangles, counter-clockwise seen from outside; every edge is shared by exactly two
         faces (each component is closed and manifold).
     normals : (V, 3) float64
-        Unit outward normals of the ideal capsule surface at each vertex.
+        Unit outward normals of the ideal surface of revolution at each vertex.
 
     Raises
     ------
     ValueError
-        On a non-positive or non-finite radius or too few segments or rings.
+        On a non-positive or non-finite radius, an unknown bone name, a taper outside [0, 1),
+        or too few segments or rings.
     """
-    radius = float(radius)
-    if not np.isfinite(radius) or radius <= 0.0:
-        raise ValueError(f"radius: expected a positive number of metres, got {radius}")
+    radii = bone_radii(rig, radius, bone_radius)
+    taper = float(taper)
+    if not 0.0 <= taper < 1.0:
+        raise ValueError(f"taper: expected a fraction in [0, 1), got {taper}")
     cap_rings = max(2, ring_segments // 4) if cap_rings is None else cap_rings
     for name, value, least in (("ring_segments", ring_segments, 3), ("rings_per_bone", rings_per_bone, 1),
                                ("cap_rings", cap_rings, 1)):
@@ -206,13 +239,15 @@ def tube(rig, radius: float = 0.02, ring_segments: int = 16, rings_per_bone: int
     steps = np.arange(rings_per_bone) / rings_per_bone
     parts = []
     for chain in chains:
+        last = chain[-1]
         centers = np.concatenate(
             [origins[b] + np.outer(steps * lengths[b], dirs[b]) for b in chain]
-            + [(origins[chain[-1]] + lengths[chain[-1]] * dirs[chain[-1]])[None]]
+            + [(origins[last] + lengths[last] * dirs[last])[None]]
         )
-        parts.append(_capsule(centers, dirs[chain[0]], normal_axes[chain[0]], radius, ring_segments, cap_rings))
+        rho = np.concatenate([radii[b] * (1.0 - taper * steps) for b in chain] + [[radii[last] * (1.0 - taper)]])
+        parts.append(_capsule(centers, dirs[chain[0]], normal_axes[chain[0]], rho, ring_segments, cap_rings))
     for b in points:
-        parts.append(_capsule(origins[b][None], dirs[b], normal_axes[b], radius, ring_segments, cap_rings))
+        parts.append(_capsule(origins[b][None], dirs[b], normal_axes[b], radii[b:b + 1], ring_segments, cap_rings))
     vertices, faces, normals, offset = [], [], [], 0
     for v, f, n in parts:
         vertices.append(v)

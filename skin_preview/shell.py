@@ -10,9 +10,11 @@ rig's rest pose, metres; ``faces (F, 3)`` int64, counter-clockwise seen from out
 Where it comes from (:func:`shell_for`), after the rig file's ``shell:`` block:
 
 - ``mesh: <file>`` is read with :func:`skin_preview.load_mesh` (checked against the rig's size);
-  ``generate: tube`` is :func:`skin_preview.tube` with the shell's ``radius_m`` (default 2 cm); a rig with no
-  ``shell:`` block gets a tube with blend weights.
+  ``generate: tube`` is :func:`skin_preview.tube` with the shell's ``radius_m`` (one number or per bone,
+  default 2 cm) and ``taper``; ``generate: sculpt`` is :func:`skin_preview.sculpt.sculpt` of the shell's
+  ``parts``; a rig with no ``shell:`` block gets a plain 2 cm tube with blend weights.
 - ``weights: nearest | blend`` are computed from the rest pose (:mod:`skin_preview.weights`);
+  ``weights: parts`` (a sculpt's default) are the sculpt's own: each part's share of the surface;
   ``weights: from-file`` reads :func:`weights_path`: ``<mesh stem>.weights.npz`` beside the mesh
   file (``shells/arm3.obj`` -> ``shells/arm3.weights.npz``), or, for a generated tube,
   ``<rig stem>.weights.npz`` beside the rig file (``rigs/arm3.yaml`` -> ``rigs/arm3.weights.npz``).
@@ -32,6 +34,7 @@ from kinematics import ConfigError, Rig
 from kinematics.arrays import readonly
 
 from skin_preview.meshes import load_mesh, tube
+from skin_preview.sculpt import sculpt
 from skin_preview.skinning import skin
 from skin_preview.weights import blend_weights, load_weights, nearest_weights
 
@@ -41,7 +44,7 @@ __all__ = ["INFLUENCES", "WEIGHT_METHODS", "ShellMesh", "deform", "shell_for", "
 #: and more than any puppet joint needs (a vertex rarely sits near more than two bones).
 INFLUENCES = 4
 
-WEIGHT_METHODS = ("nearest", "blend", "from-file")
+WEIGHT_METHODS = ("nearest", "blend", "from-file", "parts")
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,12 +84,18 @@ def weights_path(rig: Rig) -> Path:
     return Path(rig.path).with_suffix(".weights.npz")
 
 
-def _mesh(rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _mesh(rig: Rig):
+    """(vertices, faces, normals, parts weights or None) of the rig's shell."""
     shell = rig.shell
-    if shell is None or shell.mesh is None:
-        return tube(rig, radius=rig.shell.radius_m if rig.shell is not None else 0.02)
+    if shell is None:
+        return (*tube(rig), None)
+    if shell.generate == "sculpt":
+        v, f, n, idx, w = sculpt(rig, shell.parts, shell.blend_m, shell.cell_m)
+        return v, f, n, (idx, w)
+    if shell.mesh is None:
+        return (*tube(rig, radius=shell.radius_m, taper=shell.taper, bone_radius=dict(shell.radius_by_bone)), None)
     try:
-        return load_mesh(shell.mesh, rig=rig)
+        return (*load_mesh(shell.mesh, rig=rig), None)
     except (FileNotFoundError, ValueError) as exc:
         raise ConfigError([f"{Path(rig.path).name}: shell.mesh: {exc}"]) from None
 
@@ -97,7 +106,7 @@ def shell_for(rig: Rig, method_weights: str | None = None) -> ShellMesh:
     Parameters
     ----------
     rig : kinematics.Rig
-    method_weights : {"nearest", "blend", "from-file"}, optional
+    method_weights : {"nearest", "blend", "from-file", "parts"}, optional
         Overrides the rig file's ``shell.weights`` (default: the rig's, or ``"blend"`` for a rig
         without a ``shell:`` block).
 
@@ -118,7 +127,7 @@ def shell_for(rig: Rig, method_weights: str | None = None) -> ShellMesh:
         method_weights = rig.shell.weights if rig.shell is not None else "blend"
     if method_weights not in WEIGHT_METHODS:
         raise ValueError(f"method_weights: expected one of {', '.join(WEIGHT_METHODS)}, got {method_weights!r}")
-    vertices, faces, normals = _mesh(rig)
+    vertices, faces, normals, own = _mesh(rig)
     if len(vertices) == 0:
         raise ConfigError([f"{Path(rig.path).name}: shell: the shell has no vertices "
                            "(a rig of zero-length bones only); add bone lengths or a shell mesh"])
@@ -126,6 +135,11 @@ def shell_for(rig: Rig, method_weights: str | None = None) -> ShellMesh:
         idx, w = nearest_weights(vertices, rig, k=INFLUENCES)
     elif method_weights == "blend":
         idx, w = blend_weights(vertices, rig, k=INFLUENCES)
+    elif method_weights == "parts":
+        if own is None:
+            raise ConfigError([f"{Path(rig.path).name}: shell.weights: `parts` needs a `generate: sculpt` shell;"
+                               " use nearest, blend or from-file"])
+        idx, w = own
     else:
         idx, w = _weights_from_file(rig, len(vertices))
     return ShellMesh(vertices, faces, normals, idx, w)

@@ -49,5 +49,6 @@ bones:
       servo: {id: 3, model: XL430-W250, direction: 1, zero_ticks: 2048, gear_ratio: 1.0}
 shell:
   generate: tube           # a foam sleeve around the bones until the real shell is scanned
-  radius_m: 0.03
+  radius_m: {base: 0.04, upper_arm: 0.035, forearm: 0.03, hand: 0.026}   # at each joint, metres
+  taper: 0.25              # each bone's sleeve narrows by a quarter from its joint to its tip
   weights: blend

@@ -93,7 +93,32 @@ bones:
       max_speed_dps: 300
       max_accel_dps2: 6000
       servo: {id: 7, model: XL330-M077, zero_ticks: 2048}
+# The shell is sculpted from primitives on the bones (skin_preview/sculpt.py): each part sits in its
+# bone's frame (x along the bone, y its normal, z its binormal), metres; parts closer than blend_m melt
+# together; `carve` cuts the mouth. The weights are each part's share of the surface, so the jaw's parts
+# carry the chin, the brows' parts the brows.
+#   head frame: x up, y forward, z left      jaw, eyes, gaze: x forward, y down, z left
+#   brow_l: x out to the left, y forward, z down      brow_r: x out to the right, y forward, z up
 shell:
-  generate: tube
-  radius_m: 0.025
-  weights: blend
+  generate: sculpt
+  blend_m: 0.008
+  cell_m: 0.003
+  parts:
+    - {bone: mount, shape: capsule, radius_m: 0.024, offset_m: [-0.01, 0, 0], to_m: [0.04, 0, 0]}      # neck
+    - {bone: head, shape: capsule, radius_m: 0.025, offset_m: [0.0, -0.008, 0], to_m: [0.04, -0.01, 0]}
+    - {bone: head, shape: ellipsoid, radii_m: [0.064, 0.060, 0.055], offset_m: [0.084, -0.010, 0]}  # cranium
+    - {bone: head, shape: ellipsoid, radii_m: [0.030, 0.040, 0.044], offset_m: [0.040, 0.020, 0]}   # cheeks, upper lip
+    - {bone: head, shape: cone, radius_m: 0.007, end_radius_m: 0.011, offset_m: [0.068, 0.055, 0], to_m: [0.052, 0.070, 0]}  # nose
+    - {bone: head, shape: ellipsoid, radii_m: [0.020, 0.012, 0.007], offset_m: [0.080, -0.010, 0.053]}  # ears
+    - {bone: head, shape: ellipsoid, radii_m: [0.020, 0.012, 0.007], offset_m: [0.080, -0.010, -0.053]}
+    - {bone: head, shape: sphere, radius_m: 0.0175, offset_m: [0.070, 0.046, 0.022], carve: true}   # eye sockets
+    - {bone: head, shape: sphere, radius_m: 0.0175, offset_m: [0.070, 0.046, -0.022], carve: true}
+    - {bone: gaze, shape: sphere, radius_m: 0.0135, offset_m: [-0.002, 0, 0.022]}     # eyeballs
+    - {bone: gaze, shape: sphere, radius_m: 0.0135, offset_m: [-0.002, 0, -0.022]}
+    - {bone: gaze, shape: sphere, radius_m: 0.0055, offset_m: [0.0105, 0, 0.022]}     # corneas: show the gaze
+    - {bone: gaze, shape: sphere, radius_m: 0.0055, offset_m: [0.0105, 0, -0.022]}
+    - {bone: brow_l, shape: capsule, radius_m: 0.0045, offset_m: [-0.008, 0.003, -0.002], to_m: [0.014, -0.006, 0.0]}
+    - {bone: brow_r, shape: capsule, radius_m: 0.0045, offset_m: [-0.008, 0.003, 0.002], to_m: [0.014, -0.006, 0.0]}
+    - {bone: jaw, shape: ellipsoid, radii_m: [0.028, 0.024, 0.040], offset_m: [0.016, 0.016, 0]}   # jaw
+    - {bone: jaw, shape: sphere, radius_m: 0.015, offset_m: [0.032, 0.022, 0]}                     # chin
+    - {bone: head, shape: ellipsoid, radii_m: [0.004, 0.024, 0.026], offset_m: [0.020, 0.064, 0], carve: true}  # mouth

@@ -170,7 +170,52 @@ bones:
     length: 0.08
     joint: {name: grip_r, axis: binormal, range_deg: [0, 90], max_speed_dps: 240, max_accel_dps2: 1200,
             servo: {id: 24, model: XL430-W250, zero_ticks: 2048}}
+# The shell is sculpted from primitives on the bones (skin_preview/sculpt.py; the format is in head.yaml's
+# comment): a robed figure with a face (jaw, eyes, lids, brows) and four-fingered hands with thumbs.
+#   pelvis, torso, neck_upper, head: x up, y forward, z left    jaw, eyes, gaze, lids: x forward, y down, z left
+#   brows: x out to the side, y forward       clavicles: x out to the side, y forward
+#   arms and hands, hanging: x down, y forward
 shell:
-  generate: tube
-  radius_m: 0.05
-  weights: blend
+  generate: sculpt
+  blend_m: 0.01
+  cell_m: 0.006
+  parts:
+    - {bone: pelvis, shape: ellipsoid, radii_m: [0.24, 0.115, 0.115], offset_m: [-0.10, 0, 0]}      # robe
+    - {bone: pelvis, shape: ellipsoid, radii_m: [0.09, 0.105, 0.12], offset_m: [0.05, 0, 0]}        # hips
+    - {bone: torso, shape: ellipsoid, radii_m: [0.12, 0.10, 0.11], offset_m: [0.06, 0.005, 0]}     # belly
+    - {bone: torso, shape: ellipsoid, radii_m: [0.14, 0.105, 0.125], offset_m: [0.21, 0.01, 0]}    # chest
+    - {bone: neck_upper, shape: capsule, radius_m: 0.042, offset_m: [-0.04, 0, 0], to_m: [0.07, 0.005, 0]}
+    - {bone: head, shape: ellipsoid, radii_m: [0.10, 0.095, 0.088], offset_m: [0.12, 0.0, 0]}      # cranium
+    - {bone: head, shape: ellipsoid, radii_m: [0.045, 0.055, 0.070], offset_m: [0.065, 0.045, 0]}  # cheeks, upper lip
+    - {bone: head, shape: cone, radius_m: 0.012, end_radius_m: 0.017, offset_m: [0.11, 0.095, 0], to_m: [0.085, 0.118, 0]}  # nose
+    - {bone: head, shape: ellipsoid, radii_m: [0.032, 0.020, 0.010], offset_m: [0.11, -0.005, 0.088]}   # ears
+    - {bone: head, shape: ellipsoid, radii_m: [0.032, 0.020, 0.010], offset_m: [0.11, -0.005, -0.088]}
+    - {bone: head, shape: ellipsoid, radii_m: [0.005, 0.035, 0.040], offset_m: [0.030, 0.100, 0], carve: true}  # mouth
+    - {bone: jaw, shape: ellipsoid, radii_m: [0.040, 0.030, 0.060], offset_m: [0.020, 0.020, 0]}   # jaw
+    - {bone: jaw, shape: sphere, radius_m: 0.020, offset_m: [0.045, 0.030, 0]}                    # chin
+    - {bone: gaze, shape: sphere, radius_m: 0.021, offset_m: [-0.004, 0, 0.035]}                  # eyeballs
+    - {bone: gaze, shape: sphere, radius_m: 0.021, offset_m: [-0.004, 0, -0.035]}
+    - {bone: gaze, shape: sphere, radius_m: 0.008, offset_m: [0.014, 0, 0.035]}                   # corneas
+    - {bone: gaze, shape: sphere, radius_m: 0.008, offset_m: [0.014, 0, -0.035]}
+    - {bone: lids, shape: ellipsoid, radii_m: [0.016, 0.009, 0.022], offset_m: [0.004, -0.013, 0.035]}   # lids
+    - {bone: lids, shape: ellipsoid, radii_m: [0.016, 0.009, 0.022], offset_m: [0.004, -0.013, -0.035]}
+    - {bone: brow_l, shape: capsule, radius_m: 0.008, offset_m: [-0.012, 0.004, 0], to_m: [0.022, -0.010, 0]}
+    - {bone: brow_r, shape: capsule, radius_m: 0.008, offset_m: [-0.012, 0.004, 0], to_m: [0.022, -0.010, 0]}
+    - {bone: clavicle_l, shape: capsule, radius_m: 0.052, offset_m: [0.02, 0, 0], to_m: [0.15, 0, 0]}   # shoulder
+    - {bone: upper_arm_l, shape: cone, radius_m: 0.048, end_radius_m: 0.038, to_m: [0.28, 0, 0]}
+    - {bone: forearm_l, shape: cone, radius_m: 0.040, end_radius_m: 0.029, to_m: [0.25, 0, 0]}
+    - {bone: hand_l, shape: ellipsoid, radii_m: [0.055, 0.042, 0.019], offset_m: [0.05, 0, 0]}      # palm
+    - {bone: hand_l, shape: capsule, radius_m: 0.011, offset_m: [0.025, 0.03, 0], to_m: [0.075, 0.052, 0]}  # thumb
+    - {bone: fingers_l, shape: capsule, radius_m: 0.0085, offset_m: [0.0, -0.028, 0], to_m: [0.055, -0.028, 0]}
+    - {bone: fingers_l, shape: capsule, radius_m: 0.0090, offset_m: [0.0, -0.0095, 0], to_m: [0.068, -0.0095, 0]}
+    - {bone: fingers_l, shape: capsule, radius_m: 0.0090, offset_m: [0.0, 0.0095, 0], to_m: [0.072, 0.0095, 0]}
+    - {bone: fingers_l, shape: capsule, radius_m: 0.0085, offset_m: [0.0, 0.028, 0], to_m: [0.064, 0.028, 0]}
+    - {bone: clavicle_r, shape: capsule, radius_m: 0.052, offset_m: [0.02, 0, 0], to_m: [0.15, 0, 0]}   # shoulder
+    - {bone: upper_arm_r, shape: cone, radius_m: 0.048, end_radius_m: 0.038, to_m: [0.28, 0, 0]}
+    - {bone: forearm_r, shape: cone, radius_m: 0.040, end_radius_m: 0.029, to_m: [0.25, 0, 0]}
+    - {bone: hand_r, shape: ellipsoid, radii_m: [0.055, 0.042, 0.019], offset_m: [0.05, 0, 0]}      # palm
+    - {bone: hand_r, shape: capsule, radius_m: 0.011, offset_m: [0.025, 0.03, 0], to_m: [0.075, 0.052, 0]}  # thumb
+    - {bone: fingers_r, shape: capsule, radius_m: 0.0085, offset_m: [0.0, -0.028, 0], to_m: [0.055, -0.028, 0]}
+    - {bone: fingers_r, shape: capsule, radius_m: 0.0090, offset_m: [0.0, -0.0095, 0], to_m: [0.068, -0.0095, 0]}
+    - {bone: fingers_r, shape: capsule, radius_m: 0.0090, offset_m: [0.0, 0.0095, 0], to_m: [0.072, 0.0095, 0]}
+    - {bone: fingers_r, shape: capsule, radius_m: 0.0085, offset_m: [0.0, 0.028, 0], to_m: [0.064, 0.028, 0]}

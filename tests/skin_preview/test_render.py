@@ -163,9 +163,14 @@ def twist_and_bend(rig, wrist_deg=150.0, elbow_deg=0.0, frames=6):
 def test_volume_of_the_closed_tube_is_its_capsules(arm3):
     rig, shell = arm3
     assert closed(shell.faces) and not closed(shell.faces[1:])
-    r, length = rig.shell.radius_m, 0.05 + 0.20 + 0.18 + 0.08  # arm3 is one straight capsule at rest
-    capsule = math.pi * r**2 * length + 4.0 / 3.0 * math.pi * r**3
-    assert float(enclosed_volume(shell.vertices, shell.faces)) == pytest.approx(capsule, rel=0.05)
+    # arm3 is one straight chain at rest, a ring at every eighth of each bone; ring radius r_b (1 - taper s)
+    # (arm3.yaml: radius_m per bone, taper 0.25): frusta between rings, hemispheres at both ends.
+    lengths, radii, n = (0.05, 0.20, 0.18, 0.08), (0.04, 0.035, 0.03, 0.026), 8
+    z = np.concatenate([z0 + np.arange(n) / n * L for z0, L in zip(np.cumsum((0,) + lengths[:-1]), lengths)] + [[0.51]])
+    rho = np.concatenate([r * (1 - 0.25 * np.arange(n) / n) for r in radii] + [[0.026 * 0.75]])
+    h, r1, r2 = np.diff(z), rho[:-1], rho[1:]
+    volume = np.sum(math.pi * h / 3 * (r1**2 + r1 * r2 + r2**2)) + 2 / 3 * math.pi * (rho[0] ** 3 + rho[-1] ** 3)
+    assert float(enclosed_volume(shell.vertices, shell.faces)) == pytest.approx(volume, rel=0.05)
 
 
 def test_report_candy_wrapper_lbs_collapses_and_dqs_does_not(arm3):
