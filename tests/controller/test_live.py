@@ -388,6 +388,7 @@ def test_run_paused_lends_the_backend_with_the_loop_paused_then_adopts_the_new_r
         with pytest.raises(RuntimeError, match="far outside"):
             ctl.run_paused(switched_then_broken, adopt=rig)
         assert ctl.running and ctl.rig is rig  # the controller's limits follow the servo map the backend has
-        other = rig_from_dict({**data, "bones": data["bones"][:2]}, RIG)
+        # two of arm3's bones, without its shell (whose radius_m names the bones left out)
+        other = rig_from_dict({**data, "bones": data["bones"][:2], "shell": None}, RIG)
         with pytest.raises(ValueError, match="other joints"):
             ctl.run_paused(job, adopt=other)
