@@ -18,7 +18,7 @@ state. Poses are plain arrays of joint angles ``(..., n_joints)`` in file order.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -43,15 +43,31 @@ def rotation_about(axis, angle) -> np.ndarray:
     return c * np.eye(3) + s * k + (1.0 - c) * np.outer(u, u)
 
 
+#: The name of a rig's one bus when the file gives `bus:` (not `buses:`).
+DEFAULT_BUS = "bus"
+
+
+@dataclass(frozen=True)
+class Bus:
+    """One serial bus of the rig (a U2D2 and the servos on its cable); `name` keys `buses:` in the file."""
+
+    name: str
+    port: str
+    baudrate: int
+    max_temperature_c: float = 70.0
+
+
 @dataclass(frozen=True)
 class Servo:
-    """The servo that drives a joint. ticks = zero_ticks + direction · gear_ratio · θ / rad_per_tick."""
+    """The servo that drives a joint. ticks = zero_ticks + direction · gear_ratio · θ / rad_per_tick.
+    `id` is unique on its `bus`, not across the rig's buses."""
 
     id: int
     model: ServoModel
     direction: int
     zero_ticks: int
     gear_ratio: float
+    bus: str = DEFAULT_BUS
 
 
 @dataclass(frozen=True)
@@ -141,7 +157,8 @@ class Rig:
     joints: tuple[Joint, ...]
     shell: Shell | None = None
     preflight: Preflight = Preflight()
-    max_temperature_c: float = 70.0  # a servo hotter than this is a fault (bus.max_temperature_c)
+    max_temperature_c: float = 70.0  # a servo hotter than this is a fault (bus.max_temperature_c; the lowest bus's)
+    buses: tuple[Bus, ...] = ()  # file order; () for a rig built without them: one bus of bus_port / bus_baudrate
 
     # --- names, resolved once ---------------------------------------------------------
     @cached_property
@@ -157,6 +174,26 @@ class Rig:
 
     def joint_index(self, name: str) -> int:
         return self.joint_names.index(name)
+
+    # --- buses -------------------------------------------------------------------------
+    @cached_property
+    def bus_names(self) -> tuple[str, ...]:
+        return tuple(b.name for b in self.buses) or (DEFAULT_BUS,)
+
+    def joints_on(self, bus: str) -> np.ndarray:
+        """Indices (k,) int, rig order, of the joints whose servos are on `bus`."""
+        return np.array([j.index for j in self.joints if j.servo.bus == bus], dtype=int)
+
+    def on_bus(self, bus: str) -> Rig:
+        """The rig's share on one bus, for that bus's backend: the same bones, only the joints on `bus`
+        (re-indexed in rig order; the others fixed at rest), its port, baud rate and temperature limit."""
+        spec = next(b for b in self.buses if b.name == bus)
+        keep = [j for j in self.joints if j.servo.bus == bus]
+        new_index = {j.index: k for k, j in enumerate(keep)}
+        bones = tuple(replace(b, joint=new_index.get(b.joint, -1)) for b in self.bones)
+        joints = tuple(replace(j, index=k) for k, j in enumerate(keep))
+        return replace(self, bones=bones, joints=joints, bus_port=spec.port, bus_baudrate=spec.baudrate,
+                                   max_temperature_c=spec.max_temperature_c, buses=(spec,))
 
     @property
     def n_bones(self) -> int:

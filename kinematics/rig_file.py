@@ -17,7 +17,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .config import ConfigError, pydantic_problems, read_yaml
-from .rig import AXIS_NAMES, Bone, Joint, Preflight, Rig, Servo, Shell, ShellPart, rotation_about
+from .rig import AXIS_NAMES, DEFAULT_BUS, Bone, Joint, Preflight, Rig, Servo, Shell, ShellPart, rotation_about
+from .rig_buses import ServoOnBus, both_given, build_buses, bus_names, check_buses, on_bus
 from .servos import SERVO_MODELS
 from .shell_file import DEFAULT_RADIUS_M, ShellSpec, check_shell
 
@@ -44,6 +45,7 @@ class ServoSpec(_Spec):
     direction: Literal[1, -1] = 1
     zero_ticks: int = 2048
     gear_ratio: float = Field(default=1.0, gt=0)
+    bus: str | None = Field(default=None, min_length=1)  # a name under the rig's `buses:`
 
 
 class JointSpec(_Spec):
@@ -94,7 +96,8 @@ class RigSpec(_Spec):
     control_rate_hz: float = Field(default=100.0, gt=0, le=1000)
     on_stop: Literal["hold", "relax"] = "hold"
     on_fault: Literal["stop", "continue"] = "stop"
-    bus: BusSpec = BusSpec()
+    bus: BusSpec | None = None  # one bus (the default's port and baud rate when neither is given) ...
+    buses: dict[str, BusSpec] | None = Field(default=None, min_length=1)  # ... or several (`kinematics.rig_buses`)
     bones: list[BoneSpec]
     shell: ShellSpec | None = None
     preflight: PreflightSpec = PreflightSpec()
@@ -150,16 +153,29 @@ class _Outline:
     parent: str | None
     joint: str | None = None
     servo_id: int | None = None
+    servo_bus: str | None = None
 
 
 def _outline(spec: RigSpec) -> list[_Outline]:
-    return [_Outline(i, b.name, b.parent, b.joint.name if b.joint else None, b.joint.servo.id if b.joint else None)
+    return [_Outline(i, b.name, b.parent, b.joint.name if b.joint else None, b.joint.servo.id if b.joint else None,
+                     b.joint.servo.bus if b.joint else None)
             for i, b in enumerate(spec.bones)]
+
+
+def _servos_on_buses(outline: list[_Outline], data, name: str) -> list[str]:
+    """`kinematics.rig_buses.check_buses` over the joints' servos (`data`: the rig's mapping, or its spec)."""
+    bus, buses = (data.get("bus"), data.get("buses")) if isinstance(data, dict) else (data.bus, data.buses)
+    if bus is not None and buses is not None:
+        return both_given(name)
+    if buses is not None and not isinstance(buses, dict):
+        return []  # not a mapping of buses: the schema says so
+    servos = [ServoOnBus(b.index, b.servo_bus, b.servo_id) for b in outline if b.joint is not None]
+    return check_buses(servos, bus_names(bus, buses), buses is not None, name)
 
 
 def _check(spec: RigSpec, name: str) -> list[str]:
     outline = _outline(spec)
-    problems = [*_check_names(outline, name), *_check_tree(outline, name)]
+    problems = [*_check_names(outline, name), *_check_tree(outline, name), *_servos_on_buses(outline, spec, name)]
     for i, bone in enumerate(spec.bones):
         where = f"{name}: bones[{i}]"
         problems += _check_frame(bone, where)
@@ -193,8 +209,9 @@ def _check_parts(data: dict, name: str) -> list[str]:
         servo = joint.get("servo") if isinstance(joint.get("servo"), dict) else {}
         sid = servo.get("id")
         outline.append(_Outline(i, _text(raw.get("name")), raw.get("parent"), _text(joint.get("name")),
-                                sid if isinstance(sid, int) and not isinstance(sid, bool) else None))
-    problems += _check_names(outline, name)
+                                sid if isinstance(sid, int) and not isinstance(sid, bool) else None,
+                                _text(servo.get("bus"))))
+    problems += _check_names(outline, name) + _servos_on_buses(outline, data, name)
     # The tree only when every bone's name and parent can be read: else a bone the schema refused would
     # show up again as "no bone named ..." under its children.
     if all(b.name is not None and (b.parent is None or _text(b.parent)) for b in outline):
@@ -227,9 +244,7 @@ def _duplicates(items: list[tuple[object, str]], what: str, name: str) -> list[s
 def _check_names(outline: list[_Outline], name: str) -> list[str]:
     bones = [(b.name, f"bones[{b.index}].name") for b in outline if b.name is not None]
     joints = [(b.joint, f"bones[{b.index}].joint.name") for b in outline if b.joint is not None]
-    ids = [(b.servo_id, f"bones[{b.index}].joint.servo.id") for b in outline if b.servo_id is not None]
-    return (_duplicates(bones, "bone name", name) + _duplicates(joints, "joint name", name)
-            + _duplicates(ids, "servo id", name))
+    return _duplicates(bones, "bone name", name) + _duplicates(joints, "joint name", name)
 
 
 def _check_tree(outline: list[_Outline], name: str) -> list[str]:
@@ -385,6 +400,7 @@ def _axis_vector(axis) -> np.ndarray:
 
 def _build(spec: RigSpec, path: Path) -> Rig:
     index = {b.name: i for i, b in enumerate(spec.bones)}
+    names = bus_names(None, spec.buses)  # a servo without `bus:` is on the rig's only bus
     bones, joints = [], []
     for i, b in enumerate(spec.bones):
         parent = index[b.parent] if b.parent is not None else -1
@@ -392,15 +408,16 @@ def _build(spec: RigSpec, path: Path) -> Rig:
         joint_index = -1
         if b.joint is not None:
             joint_index = len(joints)
-            joints.append(_build_joint(b.joint, joint_index, i))
+            joints.append(_build_joint(b.joint, joint_index, i, on_bus(b.joint.servo.bus, names)))
         bones.append(Bone(b.name, i, parent, b.length, offset, joint_index, b.mass_kg))
     shell = None
     if spec.shell is not None:
         mesh = (path.parent / spec.shell.mesh).resolve() if spec.shell.mesh else None
         shell = _build_shell(spec.shell, mesh)
+    buses = build_buses(spec.bus if spec.bus is not None else BusSpec(), spec.buses)
     return Rig(name=spec.name, path=path, control_rate_hz=spec.control_rate_hz, on_stop=spec.on_stop,
-               on_fault=spec.on_fault, bus_port=spec.bus.port, bus_baudrate=spec.bus.baudrate,
-               max_temperature_c=spec.bus.max_temperature_c,
+               on_fault=spec.on_fault, bus_port=buses[0].port, bus_baudrate=buses[0].baudrate,
+               max_temperature_c=min(b.max_temperature_c for b in buses), buses=buses,
                bones=tuple(bones), joints=tuple(joints), shell=shell,
                preflight=Preflight(**spec.preflight.model_dump()))
 
@@ -413,10 +430,10 @@ def _build_shell(spec: ShellSpec, mesh: Path | None) -> Shell:
                  radius_by_bone=by_bone, taper=spec.taper, parts=parts, blend_m=spec.blend_m, cell_m=spec.cell_m)
 
 
-def _build_joint(j: JointSpec, index: int, bone: int) -> Joint:
+def _build_joint(j: JointSpec, index: int, bone: int, bus: str = DEFAULT_BUS) -> Joint:
     s = j.servo
     servo = Servo(id=s.id, model=SERVO_MODELS[s.model], direction=s.direction,
-                  zero_ticks=s.zero_ticks, gear_ratio=s.gear_ratio)
+                  zero_ticks=s.zero_ticks, gear_ratio=s.gear_ratio, bus=bus)
     return Joint(name=j.name, index=index, bone=bone, axis=_axis_vector(j.axis),
                  lower=math.radians(j.range_deg[0]), upper=math.radians(j.range_deg[1]),
                  max_speed=math.radians(j.max_speed_dps), max_accel=math.radians(j.max_accel_dps2),

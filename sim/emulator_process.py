@@ -36,6 +36,7 @@ of a Sync Read's train: the host is still reading the ones before).
 
 from __future__ import annotations
 
+import collections
 import gc
 import heapq
 import os
@@ -75,7 +76,8 @@ _MAX_PENDING_BYTES = 1 << 16  # replies nobody reads are dropped past this
 # Bank methods the parent may call (inject and friends), and servo methods.
 FAULTS = ("drop_replies", "corrupt_next_crc", "delay_replies", "clear_faults", "vanish", "reappear",
           "raise_hardware_error", "heat")
-BANK_CALLS = frozenset(FAULTS) | {"set_present_position_ticks", "set_state", "commands", "stats"}
+BANK_CALLS = frozenset(FAULTS) | {"set_present_position_ticks", "set_state", "commands", "stats", "wire_log"}
+WIRE_LOG_CHUNKS = 100_000  # record_wire keeps this many chunks, the oldest dropped
 SERVO_CALLS = frozenset({"read", "write", "read_bytes", "write_bytes", "reboot", "factory_reset",
                          "set_present_position_ticks", "raise_hardware_error", "heat", "command", "snapshot"})
 
@@ -105,6 +107,7 @@ class EmulatorConfig:
     latency_s: float
     step_s: float
     motion: Callable[[ServoBank], Any] | None
+    record_wire: bool = False  # keep the bytes in and out with their times (`EmulatorServer.wire_log`)
 
 
 # --- The emulator process ---------------------------------------------------------------------------------
@@ -195,6 +198,9 @@ class EmulatorServer:
         self.step_cost_s = 0.0  # a motion step's recent cost (the largest, decaying)
         self.counters = {"bytes_in": 0, "bytes_out": 0, "replies": 0, "steps": 0, "dropped_bytes": 0,
                          "max_step_gap_s": 0.0, "late_s_total": 0.0}
+        # record_wire: (monotonic s, "in" | "out", bytes) as read from the host and written to it; the clock
+        # is the machine's monotonic one, so several buses' logs (and the host's) share a time line.
+        self._wire = collections.deque(maxlen=WIRE_LOG_CHUNKS) if config.record_wire else None
 
     def run(self, ready: str | None = None) -> None:
         """Serve until told to stop; ``ready``: the port's path, reported on the pipe once the loop is about to
@@ -272,6 +278,8 @@ class EmulatorServer:
         now = time.monotonic()
         self.last_rx_s = now
         self.counters["bytes_in"] += len(data)
+        if self._wire is not None:
+            self._wire.append((now, "in", data))
         baud = self._host_baud()
         self._schedule(self.bank.receive(data, now, baud_bps=baud), now, len(data), baud)
         self._flush(time.monotonic())
@@ -310,6 +318,8 @@ class EmulatorServer:
             except OSError:
                 n = len(item.data)  # the host side is gone; nothing to deliver to
             self.counters["bytes_out"] += n
+            if self._wire is not None and n:
+                self._wire.append((now, "out", item.data[:n]))
             if n < len(item.data):
                 item.data = item.data[n:]
                 if sum(len(p.data) for p in self.pending) > _MAX_PENDING_BYTES:
@@ -331,7 +341,8 @@ class EmulatorServer:
             if target is None:
                 if name not in BANK_CALLS:
                     raise AttributeError(f"the virtual bus has no call {name!r}")
-                result = self.stats() if name == "stats" else getattr(self.bank, name)(*args, **kwargs)
+                own = name in ("stats", "wire_log")  # the server's, not the bank's
+                result = self._own_call(name) if own else getattr(self.bank, name)(*args, **kwargs)
             else:
                 if name not in SERVO_CALLS:
                     raise AttributeError(f"a virtual servo has no call {name!r}")
@@ -345,6 +356,17 @@ class EmulatorServer:
         except Exception as exc:  # an unpicklable result or exception
             self.conn.send(("error", VirtualBusError(f"{name}: {type(exc).__name__}: {exc}")))
         return True
+
+    def _own_call(self, name: str):
+        return self.stats() if name == "stats" else self.wire_log()
+
+    def wire_log(self) -> list[tuple[float, str, bytes]]:
+        """The chunks recorded since the last call (record_wire; [] without it), oldest first; then forgotten."""
+        if self._wire is None:
+            return []
+        chunks = list(self._wire)
+        self._wire.clear()
+        return chunks
 
     def stats(self) -> dict[str, Any]:
         return {**self.counters, "packets": self.bank.packets, "rejected": self.bank.rejected,

@@ -7,11 +7,18 @@ default) the servos are moved by the rig's MuJoCo model in the emulator process
 (`sim.mujoco_motion.MujocoMotion`): present positions lag their goals, sag under gravity and stall at
 the servo's torque, and torque off drops a joint. Without it each servo follows its trapezoidal
 profile exactly (`sim.servo_emulator.ProfileMotion`), which is faster and load-free.
+
+A rig with several buses (`buses:`) gets one virtual bus per rig bus, each its own emulator process and
+pseudo-terminal, behind the same side-by-side backend as real buses (`mock_backend`,
+`controller.dynamixel.buses`). Each bus's physics is the rig's share on it (`Rig.on_bus`): the whole
+puppet, with the joints of the other buses fixed at rest.
 """
 
 from __future__ import annotations
 
+from controller.backend import Backend
 from controller.dynamixel.bus import DynamixelBackend
+from controller.dynamixel.buses import dynamixel_backend
 from kinematics import Rig
 
 from sim.virtual_bus import VirtualBus
@@ -50,3 +57,9 @@ class MockBackend(DynamixelBackend):
             super().close()
         finally:
             self.bus.close()
+
+
+def mock_backend(rig: Rig, physics: bool = True, **bus_options) -> Backend:
+    """The ``mock`` backend for `rig`: a `MockBackend` on a one-bus rig; on several buses one a bus, side by side
+    (`controller.dynamixel.buses.BusesBackend`). `bus_options` go to every bus's `VirtualBus.from_rig`."""
+    return dynamixel_backend(rig, lambda share, port, baudrate: MockBackend(share, physics, **bus_options))

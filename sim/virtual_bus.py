@@ -63,6 +63,18 @@ CALL_TIMEOUT_S = 10.0
 CLOSE_TIMEOUT_S = 2.0
 
 
+def _one_bus(rig, bus: str | None):
+    """The rig's share on `bus` (`Rig.on_bus`); a ConfigError (one line) where it names none of the rig's buses."""
+    from kinematics import ConfigError
+
+    if bus not in rig.bus_names:
+        which = "name the one to serve" if bus is None else f"{bus!r} is not one of them"
+        raise ConfigError([f"{rig.path.name}: buses: rig {rig.name} has {len(rig.bus_names)} buses "
+                           f"({', '.join(rig.bus_names)}), and a virtual bus serves one bus: {which} "
+                           "(`--backend mock` serves each on its own)"])
+    return rig.on_bus(bus) if len(rig.bus_names) > 1 else rig
+
+
 # --- The parent's handle ------------------------------------------------------------------------------------
 class ServoHandle:
     """One emulated servo seen from the parent: its table, directly (no bus traffic)."""
@@ -123,12 +135,13 @@ class VirtualBus:
     Delay Time). latency_ms : added to every reply (a USB adapter's latency timer).
     step_s : motion step. motion : a picklable callable ``motion(bank) -> Motion``, run in
     the child (e.g. a MuJoCo model driving the servos); default the trapezoidal profile.
+    record_wire : keep every chunk of bytes in and out with its time, for `wire_log` (tests).
     """
 
     def __init__(self, servos: Mapping[int, str], *, positions_ticks: Mapping[int, float] | None = None,
                  baud: int = DEFAULT_BAUD, wire_timing: bool = False, latency_ms: float = 0.0,
                  step_s: float = DEFAULT_STEP_S, motion: Callable[[ServoBank], Any] | None = None,
-                 start_timeout_s: float = START_TIMEOUT_S):
+                 start_timeout_s: float = START_TIMEOUT_S, record_wire: bool = False):
         if not servos:
             raise ValueError("a virtual bus needs at least one servo: {id: model name}")
         if latency_ms < 0 or step_s <= 0:
@@ -145,7 +158,7 @@ class VirtualBus:
                 raise ValueError(f"motion {motion!r} must be picklable to reach the emulator process "
                                  f"(a module-level function or class): {exc}") from None
         self._config = EmulatorConfig(dict(servos), dict(positions_ticks or {}), int(baud), bool(wire_timing),
-                               latency_ms / 1000.0, float(step_s), motion)
+                               latency_ms / 1000.0, float(step_s), motion, bool(record_wire))
         self._start_timeout_s = start_timeout_s
         self._process = None
         self._conn = None
@@ -153,9 +166,12 @@ class VirtualBus:
         self._lock = threading.Lock()
 
     @classmethod
-    def from_rig(cls, rig, **kwargs) -> VirtualBus:
+    def from_rig(cls, rig, bus: str | None = None, **kwargs) -> VirtualBus:
         """The rig's servos (ids and models from its joints), each horn at its joint's zero_ticks
-        (the puppet at rest), at the rig's bus baud rate unless ``baud`` is given."""
+        (the puppet at rest), at the rig's bus baud rate unless ``baud`` is given. A rig of several
+        buses (IDs are unique per bus only) names the `bus` to serve; the others need a VirtualBus each."""
+        if bus is not None or len(rig.bus_names) > 1:
+            rig = _one_bus(rig, bus)
         servos = {j.servo.id: j.servo.model.name for j in rig.joints}
         positions = {j.servo.id: float(j.servo.zero_ticks) for j in rig.joints}
         kwargs.setdefault("baud", rig.bus_baudrate)
@@ -315,6 +331,12 @@ class VirtualBus:
 
     def commands(self) -> dict[int, Command]:
         return self._call(None, "commands")
+
+    def wire_log(self) -> list[tuple[float, str, bytes]]:
+        """With ``record_wire``: the chunks the emulator read from the host ("in") and wrote to it ("out") since
+        the last call, as (time.monotonic() s, direction, bytes), oldest first. The clock is the machine's
+        monotonic clock, the same in every process, so two buses' logs share one time line."""
+        return self._call(None, "wire_log")
 
     def stats(self) -> dict[str, Any]:
         """Counters: packets, rejected, bytes_in, bytes_out, replies, steps, max_step_gap_s, ..."""

@@ -63,6 +63,9 @@ class Baked:
 def bake(show) -> Baked:
     """Run the show offline and fit every joint's stream (the check passed, or a ConfigError)."""
     rig = show.rig
+    if len(rig.bus_names) > 1:  # its servo IDs repeat across the buses, and the board has one
+        raise ConfigError([f"{show.path.name}: rig: the baked player drives one bus, and rig {rig.name} has "
+                           f"{len(rig.bus_names)} ({', '.join(rig.bus_names)}); bake a show of a one-bus rig"])
     raw, targets = raw_goal_ticks(show), raw_target_ticks(show)
     joints, follows, streams = joint_ticks(rig), host_follow_q16(rig), []
     for j, joint in enumerate(joints):

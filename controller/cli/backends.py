@@ -1,8 +1,13 @@
-"""Backends by name, imported only when chosen (mujoco and dynamixel_sdk are heavy)."""
+"""Backends by name, imported only when chosen (mujoco and dynamixel_sdk are heavy).
+
+A rig with several buses (`buses:`) gets one bus backend a bus, side by side
+(`controller.dynamixel.buses`), on ``dynamixel`` and ``mock`` alike; ``--port`` then names the bus it
+moves: ``--port left=/dev/ttyUSB2,right=/dev/ttyUSB3``.
+"""
 
 from __future__ import annotations
 
-from kinematics import Rig
+from kinematics import ConfigError, Rig
 
 from controller.backend import Backend, DryBackend
 
@@ -14,7 +19,8 @@ def add_backend_arguments(parser) -> None:
     parser.add_argument("--backend", choices=BACKENDS, default="dry",
                         help="dry: no hardware, goals reached at once; sim: the MuJoCo puppet; mock: the dynamixel "
                              "code on emulated servos; dynamixel: real servos (default: dry)")
-    parser.add_argument("--port", help="with --backend dynamixel: the serial port (default: the rig's bus.port)")
+    parser.add_argument("--port", help="with --backend dynamixel: the serial port (default: the rig's bus.port); "
+                                       "on a rig of several buses NAME=PORT[,NAME=PORT...]")
     parser.add_argument("--baud", type=int, help="with --backend dynamixel: the baud rate (default: the rig's)")
 
 
@@ -27,11 +33,30 @@ def make_backend(name: str, rig: Rig, port: str | None = None, baudrate: int | N
 
         return SimBackend(rig)
     if name == "mock":
-        from sim.mock_backend import MockBackend
+        from sim.mock_backend import mock_backend
 
-        return MockBackend(rig)
+        return mock_backend(rig)
     if name == "dynamixel":
         from controller.dynamixel.bus import DynamixelBackend
+        from controller.dynamixel.buses import dynamixel_backend
 
-        return DynamixelBackend(rig, port=port, baudrate=baudrate)
+        return dynamixel_backend(rig, DynamixelBackend, bus_ports(rig, port), baudrate)
     raise ValueError(f"unknown backend {name!r} (choose from {', '.join(BACKENDS)})")
+
+
+def bus_ports(rig: Rig, port: str | None) -> dict[str, str]:
+    """--port as {bus name: port}: a plain path for a one-bus rig; NAME=PORT pairs, comma-separated, where it
+    has several (a ConfigError naming the allowed names otherwise)."""
+    names = rig.bus_names
+    if not port:
+        return {}
+    if len(names) == 1 and "=" not in port:
+        return {names[0]: port}
+    ports = {}
+    for pair in port.split(","):
+        name, sep, path = pair.strip().partition("=")
+        if not sep or not path or name not in names:
+            raise ConfigError([f"--port: {pair.strip()!r}: give NAME=PORT for each bus to move, comma-separated "
+                               f"(buses of rig {rig.name}: {', '.join(names)})"])
+        ports[name] = path
+    return ports

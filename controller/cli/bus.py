@@ -14,7 +14,10 @@ def add_scan_parser(sub) -> None:
     scan = sub.add_parser("scan", help="find the servos on a bus (broadcast ping across baud rates)",
                           description="Broadcast-ping every baud rate and print each servo's ID, model, "
                                       "firmware and baud, and a rig snippet for them.")
-    scan.add_argument("--port", default="/dev/ttyUSB0", help="serial port (default /dev/ttyUSB0)")
+    scan.add_argument("--port", action="append", metavar="PORT",
+                      help="serial port (repeatable: each is scanned in turn; default: the --rig's buses, "
+                           "else /dev/ttyUSB0)")
+    scan.add_argument("--rig", help="scan the ports of this rig's buses (`bus:` or `buses:`)")
     scan.add_argument("--baud", type=int, action="append", metavar="B",
                       help="scan only this baud rate (repeatable; default: all the servos support)")
     scan.set_defaults(func=cmd_scan)
@@ -25,7 +28,7 @@ def add_reboot_parser(sub) -> None:
                             description="Reboot the servo of one joint (its torque comes back off).")
     reboot.add_argument("rig", help="the rig file")
     reboot.add_argument("--joint", required=True, help="the joint whose servo to reboot")
-    reboot.add_argument("--port", help="serial port (default: the rig's bus.port)")
+    reboot.add_argument("--port", help="serial port (default: the port of the joint's bus)")
     reboot.set_defaults(func=cmd_reboot)
 
 
@@ -40,22 +43,53 @@ def cmd_scan(args) -> int:
     if bad:
         raise ConfigError([f"--baud: {bad[0]} is not a Dynamixel baud rate "
                            f"(allowed: {', '.join(map(str, sorted(BAUD_RATE_BY_CODE.values())))})"])
-    try:
-        found = scan(args.port, bauds)
-    except BackendError as exc:
-        print(str(exc), file=sys.stderr)
-        return 4
-    if not found:
-        print(f"no servos answered on {args.port} at {', '.join(map(str, bauds))} baud")
-        return 1
-    print(f"{'id':>4}  {'model':<12} {'firmware':>8}  {'baud':>8}")
-    for s in found:
-        print(f"{s.id:>4}  {s.model_name:<12} {s.firmware:>8}  {s.baudrate:>8}")
+    buses = _ports_to_scan(args)
+    several = len(buses) > 1
+    found, failed = {}, False
+    for name, port in buses.items():
+        try:
+            found[name] = scan(port, bauds)
+        except BackendError as exc:  # one port gone: said, and the others still scanned
+            print(str(exc), file=sys.stderr)
+            failed = True
+            continue
+        if several:
+            print(f"bus {name}: {port}")
+        if not found[name]:
+            print(f"no servos answered on {port} at {', '.join(map(str, bauds))} baud")
+            continue
+        print(f"{'id':>4}  {'model':<12} {'firmware':>8}  {'baud':>8}")
+        for s in found[name]:
+            print(f"{s.id:>4}  {s.model_name:<12} {s.firmware:>8}  {s.baudrate:>8}")
+    if not any(found.values()):
+        return 4 if failed else 1
+    _print_snippet(found, buses)
+    return 4 if failed else 0
+
+
+def _ports_to_scan(args) -> dict[str, str]:
+    """{bus name: port}: the --port ports (named bus1, bus2, ... where there are several), or the --rig's buses."""
+    if args.rig is not None and not args.port:
+        from kinematics import load_rig
+
+        return {bus.name: bus.port for bus in load_rig(args.rig).buses}
+    ports = list(dict.fromkeys(args.port or ["/dev/ttyUSB0"]))  # a port given twice is scanned once
+    return {f"bus{i + 1}": port for i, port in enumerate(ports)} if len(ports) > 1 else {"bus": ports[0]}
+
+
+def _print_snippet(found: dict, buses: dict[str, str]) -> None:
     print("\n# rig snippet: one joint per servo found; fill in names, axes and ranges")
-    for s in found:
-        print(f"      servo: {{id: {s.id}, model: {s.model_name}, direction: 1, zero_ticks: 2048, gear_ratio: 1.0}}"
-              f"   # at {s.baudrate} baud")
-    return 0
+    several = len(buses) > 1
+    if several:  # IDs are unique per bus: each servo names the bus it answered on
+        print("buses:")
+        for name, servos in found.items():
+            baud = f", baudrate: {servos[0].baudrate}" if servos else ""
+            print(f"  {name}: {{port: {buses[name]}{baud}}}")
+    for name, servos in found.items():
+        bus = f"bus: {name}, " if several else ""
+        for s in servos:
+            print(f"      servo: {{{bus}id: {s.id}, model: {s.model_name}, direction: 1, zero_ticks: 2048, "
+                  f"gear_ratio: 1.0}}   # at {s.baudrate} baud")
 
 
 def cmd_reboot(args) -> int:
@@ -70,7 +104,8 @@ def cmd_reboot(args) -> int:
                            f"(joints: {', '.join(rig.joint_names)})"])
     servo = rig.joints[rig.joint_index(args.joint)].servo
     try:
-        reboot(args.port or rig.bus_port, rig.bus_baudrate, servo.id)
+        bus = rig.on_bus(servo.bus) if len(rig.bus_names) > 1 else rig  # the joint's own bus
+        reboot(args.port or bus.bus_port, bus.bus_baudrate, servo.id)
     except BackendError as exc:
         print(str(exc), file=sys.stderr)
         return 4

@@ -261,6 +261,9 @@ def run_calibrate(args, make_backend=None, ask=input, say=print, clock=None) -> 
     names = [j.name for j in rig.joints]
     if not names:
         raise ConfigError([f"{rig.path.name}: bones: the rig has no joints, so there is nothing to calibrate"])
+    if len(rig.bus_names) > 1:  # the wizard and its dry run drive one bus
+        raise ConfigError([f"{rig.path.name}: buses: calibrate drives one bus, and rig {rig.name} has "
+                           f"{len(rig.bus_names)} ({', '.join(rig.bus_names)}); calibrate a one-bus copy of the rig"])
     chosen = args.joint or names
     for name in chosen:
         if name not in names:

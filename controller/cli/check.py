@@ -31,10 +31,13 @@ def rig_table(rig: Rig):
     """The bone table `check` prints: one row per bone, file order."""
     from rich.table import Table
 
-    table = Table(title=f"rig {rig.name}: {rig.n_bones} bones, {rig.n_joints} servos, "
+    several = len(rig.bus_names) > 1  # then a column says which bus each servo is on
+    on = f" on {len(rig.buses)} buses ({', '.join(f'{b.name} {b.port}' for b in rig.buses)})" if several else ""
+    table = Table(title=f"rig {rig.name}: {rig.n_bones} bones, {rig.n_joints} servos{on}, "
                         f"{rig.control_rate_hz:g} Hz, on_stop {rig.on_stop}",
                   title_justify="left")
-    for col in ("bone", "parent", "length m", "joint", "axis", "range deg", "deg/s", "id", "servo"):
+    columns = ("bone", "parent", "length m", "joint", "axis", "range deg", "deg/s") + ("bus",) * several + ("id", "servo")
+    for col in columns:
         table.add_column(col, justify="right" if col in ("length m", "range deg", "deg/s", "id") else "left")
     for bone in rig.bones:
         parent = rig.bones[bone.parent].name if bone.parent >= 0 else "-"
@@ -43,9 +46,9 @@ def rig_table(rig: Rig):
             j = rig.joints[bone.joint]
             row += [j.name, _axis_label(rig, j),
                     f"{math.degrees(j.lower):g} .. {math.degrees(j.upper):g}",
-                    f"{math.degrees(j.max_speed):g}", str(j.servo.id), j.servo.model.name]
+                    f"{math.degrees(j.max_speed):g}"] + [j.servo.bus] * several + [str(j.servo.id), j.servo.model.name]
         else:
-            row += ["(fixed)", "", "", "", "", ""]
+            row += ["(fixed)", "", "", "", "", ""] + [""] * several
         table.add_row(*row)
     return table
 

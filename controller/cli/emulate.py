@@ -87,6 +87,8 @@ def cmd_emulate(args) -> int:
     try:
         bus = VirtualBus.from_rig(rig, baud=args.baud or rig.bus_baudrate, wire_timing=not args.instant,
                                   latency_ms=args.latency_ms)
+    except ConfigError:  # the rig's own (several buses): already one line
+        raise
     except ValueError as exc:
         if args.baud:
             raise ConfigError([f"--baud: {exc}"]) from None

@@ -15,8 +15,12 @@ and the Bus Watchdog (the servo stops by itself when the host goes silent); read
 
 Each tick: one GroupSyncWrite of all goal positions; one read of all present positions (Fast Sync
 Read, falling back to Sync Read for good after `FAST_READ_FAILURES` failures); and one more read per
-tick in rotation (`SLOW_READS`: present current / load with velocity, input voltage with temperature,
-hardware error status) so no tick pays for all of them.
+tick in rotation (`controller.dynamixel.slow_reads`: present current / load with velocity, input voltage
+with temperature, hardware error status) so no tick pays for all of them.
+
+One backend drives one bus; a rig with several (`buses:`) runs one of these per bus, each on the rig's share
+on its bus (`Rig.on_bus`), side by side (`controller.dynamixel.buses`), and `bus_label` then names the bus in
+every fault.
 
 Every reply is checked against its request (`controller.dynamixel.port.PacketHandler`: the asked ID,
 a status, the parameters asked for, the CRC), and the tick's reads are each of a length no other has
@@ -59,9 +63,12 @@ from controller.dynamixel.errors import BadReply, ConnectionLost, ServoFault, Se
 from controller.dynamixel.group_io import GroupIO
 from controller.dynamixel.port import PacketHandler, QuietPort, open_port
 from controller.dynamixel.servo_map import ServoMap
+from controller.dynamixel.slow_reads import SLOW_ITEMS, SLOW_READS, SlowReads
 from controller.dynamixel.tables import CONTROL_TABLES, Item, OperatingMode
 
 log = logging.getLogger(__name__)
+
+__all__ = ["DynamixelBackend", "SLOW_ITEMS", "SLOW_READS"]
 
 TRIES = 3                    # attempts of one transaction within a tick
 FAST_READ_FAILURES = 3       # consecutive Fast Sync Read failures before using plain Sync Read for good
@@ -72,13 +79,6 @@ PROFILE_MARGIN = 1.25        # servo-side profile limits, as a multiple of the r
 OPEN_DEADLINE_S = 1.0        # open waits this long for a servo's first answer (a bus still starting up)
 #: What another try within the tick may cure: line noise, a late servo.
 RETRIED = (ServoSilent, BadReply)
-
-#: Runs of adjacent items, one run read per tick in rotation; each run's length (6, 3, 1 bytes) is
-#: unlike every other read of the tick (Present Position's 4), so a late reply to one never fits another.
-SLOW_READS = ((Item.PRESENT_CURRENT, Item.PRESENT_VELOCITY),            # 126..131
-              (Item.PRESENT_INPUT_VOLTAGE, Item.PRESENT_TEMPERATURE),   # 144..146
-              (Item.HARDWARE_ERROR_STATUS,))                            # 70
-SLOW_ITEMS = tuple(item for run in SLOW_READS for item in run)
 
 
 @dataclass
@@ -92,7 +92,7 @@ class _Joint:
     fault: str = ""
 
 
-class DynamixelBackend(PerJointTorque, Backend):
+class DynamixelBackend(SlowReads, PerJointTorque, Backend):
     """Real servos on a serial port. `port` / `baudrate` override the rig's `bus:`."""
 
     name = "dynamixel"
@@ -101,6 +101,8 @@ class DynamixelBackend(PerJointTorque, Backend):
     fast_path = True
     #: Open pings each servo at least `TRIES` times, and a silent one again until this long after open began.
     open_deadline_s = OPEN_DEADLINE_S
+    #: Before each fault's message: "" for a rig's one bus; "bus NAME: " where the rig has several.
+    bus_label = ""
 
     def __init__(self, rig: Rig, port: str | None = None, baudrate: int | None = None):
         super().__init__(rig)
@@ -316,38 +318,10 @@ class DynamixelBackend(PerJointTorque, Backend):
         logged, and raised when the rig's on_fault is `stop`."""
         joint = self.joints[j]
         joint.fault = what
-        message = f"joint {joint.name}: {what}"
+        message = f"{self.bus_label}joint {joint.name}: {what}"
         log.error(message)
         if self.rig.on_fault == "stop":
             raise kind(message)
-
-    def _read_slow_item(self) -> None:
-        run = SLOW_READS[self._slow_index % len(SLOW_READS)]
-        self._slow_index += 1
-        if len(run) == 1:
-            values, ok = self._read_item(run[0], fast=False)
-            parts = {run[0]: values}
-        else:
-            first, reg = self._register(run[0]), self._run_register(run)
-            rows, ok = self._group_io.read(run, reg, fast=False)
-            parts = {item: _field(rows, self._register(item), self._register(item).address - first.address)
-                     for item in run}
-        ok = self._all_answered if ok is None else ok
-        for item, values in parts.items():
-            previous = self._slow.get(item, np.full(len(self.ids), np.nan))
-            self._slow[item] = np.where(ok, values, previous)
-        values = parts.get(Item.HARDWARE_ERROR_STATUS)
-        if values is not None:
-            for j in np.flatnonzero(ok & (values != 0)):
-                if not self.joints[j].fault:
-                    reboot = f"puppetrig reboot {roll_call.rig_file(self.rig.path)} --joint {self.joints[j].name}"
-                    self._fault(j, f"hardware error {describe_hardware_error(int(values[j]))}; `{reboot}` clears it")
-        values = parts.get(Item.PRESENT_TEMPERATURE)
-        if values is not None:
-            for j in np.flatnonzero(ok & (values > self.rig.max_temperature_c)):
-                if not self.joints[j].fault:
-                    self._fault(j, f"servo {self.joints[j].id} at {values[j]:.0f} C, over the rig's "
-                                   f"{self.rig.max_temperature_c:g} C")
 
     def _read_item(self, item: Item, fast: bool) -> tuple[np.ndarray, np.ndarray | None]:
         """Values (J,) and a mask (J,) of the servos that answered; None: all of them, in one read."""
@@ -407,8 +381,8 @@ class DynamixelBackend(PerJointTorque, Backend):
 
     def close(self) -> None:
         if self.packets.bad_replies:  # told once, at the end: each was retried within its tick
-            log.warning("%s: %d replies did not fit their request (late, or of another shape) and were retried; "
-                        "none was taken as a value", self.port_path, self.packets.bad_replies)
+            log.warning("%s%s: %d replies did not fit their request (late, or of another shape) and were retried; "
+                        "none was taken as a value", self.bus_label, self.port_path, self.packets.bad_replies)
             self.packets.bad_replies = 0
         if self.port is not None:
             try:
@@ -469,18 +443,6 @@ class DynamixelBackend(PerJointTorque, Backend):
                 return
         raise ConnectionLost(f"sync write of {item} failed {TRIES} times on {self.port_path}; the bus is down?")
 
-    def _run_register(self, run: tuple[Item, ...]) -> tables.Register:
-        """One register spanning a run of adjacent items (read at once), laid out once."""
-        reg = self._registers.get(run)
-        if reg is None:
-            regs = [self._register(item) for item in run]
-            for a, b in zip(regs, regs[1:]):
-                if a.address + a.size_bytes != b.address:
-                    raise ValueError(f"{run} are not adjacent in the control table")
-            size = regs[-1].address + regs[-1].size_bytes - regs[0].address
-            reg = self._registers[run] = tables.Register(regs[0].address, size, "R", "RAM")
-        return reg
-
     def _register(self, item: Item) -> tables.Register:
         """The item's register; every supported model keeps the tick-loop items at one address.
 
@@ -493,8 +455,3 @@ class DynamixelBackend(PerJointTorque, Backend):
                                                 and item not in table else item]
         return reg
 
-
-def _field(rows: np.ndarray, reg: tables.Register, offset: int) -> np.ndarray:
-    """One item's values (J,) float from a run's bytes (J, size) uint8, the item `offset` bytes in."""
-    part = np.ascontiguousarray(rows[:, offset:offset + reg.size_bytes])
-    return part.view(f"<{'i' if reg.signed else 'u'}{reg.size_bytes}")[:, 0].astype(float)

@@ -451,7 +451,7 @@ class Desk(CalibratePanel, SliderPanel):
             status += f"\n\n{self._message}"
         if self._status.content != status:
             self._status.content = status
-        lines = [f"- **{k}**: {v}" for k, v in state.alarms.items()] + ([f"- fault: {state.fault}"] if state.fault else [])
+        lines = alarm_lines(self.rig, state.alarms) + ([f"- fault: {state.fault}"] if state.fault else [])
         lines += self._warm_lines(state)
         alarms = "### ⚠ alarms\n" + "\n".join(lines) if lines else ""
         if self._alarms.content != alarms:
@@ -465,3 +465,19 @@ class Desk(CalibratePanel, SliderPanel):
         limit = self.rig.max_temperature_c
         warm = [(n, t) for n, t in zip(self.rig.joint_names, temps) if np.isfinite(t) and t >= limit - WARM_MARGIN_C]
         return [f"- {n}: warm, {t:.0f} °C (faults at {limit:g} °C)" for n, t in warm if n not in state.alarms]
+
+
+def alarm_lines(rig, alarms: dict[str, str]) -> list[str]:
+    """The alarms (joint name -> latched error) as markdown lines, joint order; under a heading per bus where the
+    rig has several, so a bus that went (every joint on it at once) reads as one block."""
+    order = [name for name in rig.joint_names if name in alarms] + [n for n in alarms if n not in rig.joint_names]
+    if len(rig.bus_names) == 1:
+        return [f"- **{name}**: {alarms[name]}" for name in order]
+    bus_of = {j.name: j.servo.bus for j in rig.joints}
+    lines = []
+    for bus in rig.bus_names + ("",):
+        names = [name for name in order if bus_of.get(name, "") == bus]
+        if names:
+            lines.append(f"**bus {bus}**" if bus else "**other**")
+            lines += [f"- **{name}**: {alarms[name]}" for name in names]
+    return lines

@@ -26,7 +26,7 @@ def problems(data, tmp_path=None, name="arm3.yaml"):
 def test_example_rigs_load():
     for path in sorted((CONFIGS / "rigs").glob("*.yaml")):
         rig = load_rig(path)
-        assert rig.n_joints == len({j.servo.id for j in rig.joints})
+        assert rig.n_joints == len({(j.servo.bus, j.servo.id) for j in rig.joints})  # IDs are unique per bus
 
 
 def test_yaml_syntax_error_gives_line(tmp_path):
