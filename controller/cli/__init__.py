@@ -14,9 +14,11 @@ Commands:
   calibrate RIG    set each joint's zero_ticks, direction and range by moving the puppet by hand
   import MODEL.glb --map servos.yaml --out DIR   a rigged, skinned, animated glTF as a rig, a shell and shows
 
-Every command takes --help. Exit status: 0 fine, 1 a preflight (check --sim) failed, 2 a bad file, argument
-or output path (checked before anything runs), 3 a start refused (a servo far outside its range), 4 a bus or
-servo fault, 130 / 143 stopped by Ctrl-C / SIGTERM (one line; files are written whole or not at all).
+Every command takes --help. Exit status: 0 fine, 1 a preflight (check --sim) or a strain check (check --strain)
+failed, 2 a bad file, argument or output path (checked before anything runs), 3 a start refused (a servo far
+outside its range), 4 a bus or servo fault, 5 the timecode master a play chased (--chase) stopped or went silent
+past the freewheel time before the show's end, 130 / 143 stopped by Ctrl-C / SIGTERM (one line; files are
+written whole or not at all).
 """
 
 from __future__ import annotations
