@@ -116,6 +116,7 @@ class ShellPart:
     end_radius_m: float | None = None  # a cone's at to_m
     to_m: tuple[float, float, float] | None = None     # capsule and cone end point
     carve: bool = False                # subtracted, not added
+    blend_m: float | None = None       # this part's smooth-union radius (None: the shell's blend_m)
 
 
 @dataclass(frozen=True)
@@ -131,6 +132,7 @@ class Shell:
     parts: tuple[ShellPart, ...] = ()  # of a sculpt
     blend_m: float = 0.01              # the sculpt's smooth-union radius
     cell_m: float = 0.004              # the sculpt's meshing cell
+    max_stretch: float = 1.3           # check SHOW --strain fails past it (or below 1 / it)
 
 
 @dataclass(frozen=True)
@@ -159,6 +161,7 @@ class Rig:
     preflight: Preflight = Preflight()
     max_temperature_c: float = 70.0  # a servo hotter than this is a fault (bus.max_temperature_c; the lowest bus's)
     buses: tuple[Bus, ...] = ()  # file order; () for a rig built without them: one bus of bus_port / bus_baudrate
+    cages: tuple = ()  # kinematics.cage_file.Cage rows, file order: soft parts of the shell
 
     # --- names, resolved once ---------------------------------------------------------
     @cached_property

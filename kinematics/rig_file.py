@@ -20,6 +20,7 @@ from .config import ConfigError, pydantic_problems, read_yaml
 from .rig import AXIS_NAMES, DEFAULT_BUS, Bone, Joint, Preflight, Rig, Servo, Shell, ShellPart, rotation_about
 from .rig_buses import ServoOnBus, both_given, build_buses, bus_names, check_buses, on_bus
 from .servos import SERVO_MODELS
+from .cage_file import CageSpec, build_cages, check_cages
 from .shell_file import DEFAULT_RADIUS_M, ShellSpec, check_shell
 
 #: How far hand-written root axes may be from unit length and orthogonal (dot product)
@@ -100,6 +101,7 @@ class RigSpec(_Spec):
     buses: dict[str, BusSpec] | None = Field(default=None, min_length=1)  # ... or several (`kinematics.rig_buses`)
     bones: list[BoneSpec]
     shell: ShellSpec | None = None
+    cages: dict[str, CageSpec] | None = None  # soft parts of the shell (kinematics.cage_file)
     preflight: PreflightSpec = PreflightSpec()
 
     @field_validator("bones")
@@ -181,7 +183,8 @@ def _check(spec: RigSpec, name: str) -> list[str]:
         problems += _check_frame(bone, where)
         if bone.joint is not None:
             problems += _check_joint(bone.joint, f"{where}.joint")
-    return problems + check_shell(spec.shell, [b.name for b in spec.bones], name)
+    bone_names = [b.name for b in spec.bones]
+    return problems + check_shell(spec.shell, bone_names, name) + check_cages(spec.cages, bone_names, name)
 
 
 def _valid(model, data):
@@ -418,7 +421,7 @@ def _build(spec: RigSpec, path: Path) -> Rig:
     return Rig(name=spec.name, path=path, control_rate_hz=spec.control_rate_hz, on_stop=spec.on_stop,
                on_fault=spec.on_fault, bus_port=buses[0].port, bus_baudrate=buses[0].baudrate,
                max_temperature_c=min(b.max_temperature_c for b in buses), buses=buses,
-               bones=tuple(bones), joints=tuple(joints), shell=shell,
+               bones=tuple(bones), joints=tuple(joints), shell=shell, cages=build_cages(spec.cages, path.parent),
                preflight=Preflight(**spec.preflight.model_dump()))
 
 
@@ -427,7 +430,8 @@ def _build_shell(spec: ShellSpec, mesh: Path | None) -> Shell:
     by_bone = tuple(spec.radius_m.items()) if isinstance(spec.radius_m, dict) else ()
     parts = tuple(ShellPart(**p.model_dump()) for p in spec.parts or ())
     return Shell(mesh=mesh, generate=spec.generate, weights=spec.weight_method, radius_m=float(radius),
-                 radius_by_bone=by_bone, taper=spec.taper, parts=parts, blend_m=spec.blend_m, cell_m=spec.cell_m)
+                 radius_by_bone=by_bone, taper=spec.taper, parts=parts, blend_m=spec.blend_m, cell_m=spec.cell_m,
+                 max_stretch=spec.max_stretch)
 
 
 def _build_joint(j: JointSpec, index: int, bone: int, bus: str = DEFAULT_BUS) -> Joint:

@@ -9,7 +9,11 @@ Form (metres; a part's vectors are in its bone's frame: tangent x along the bone
   with a smooth union and meshed (``skin_preview/sculpt.py``); a part is
   ``{bone: head, shape: ellipsoid, radii_m: [..], offset_m: [..]}``, ``{shape: sphere, radius_m}``,
   ``{shape: capsule, radius_m, to_m}`` or ``{shape: cone, radius_m, end_radius_m, to_m}``; ``carve: true``
-  cuts it from the parts listed before it (a mouth, an eye socket; an eyeball listed after its socket stays). Its weights default to ``parts`` (each part's share of the union).
+  cuts it from the parts listed before it (a mouth, an eye socket; an eyeball listed after its socket stays);
+  a part's own ``blend_m`` is the radius it melts in with (an eyeball's small, a jaw's large). Its weights default to ``parts`` (each part's share of the union).
+
+``weights: heat`` is bone heat (:mod:`skin_preview.heat`) on any shell; ``max_stretch: 1.3`` is the stretch
+ratio past which `check SHOW --strain` fails (and the saturation of `preview SHOW --strain`'s colours).
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ class PartSpec(_Spec):
     end_radius_m: float | None = Field(default=None, gt=0, le=2)
     to_m: Vec3 | None = None
     carve: bool = False
+    blend_m: float | None = Field(default=None, gt=0, le=0.2)  # this part's blend, crisper (an eyeball) or softer
 
     @model_validator(mode="after")
     def _fields_of_its_shape(self):
@@ -71,7 +76,8 @@ class ShellSpec(_Spec):
     parts: list[PartSpec] | None = Field(default=None, min_length=1)
     blend_m: float = Field(default=0.01, gt=0, le=0.2)
     cell_m: float = Field(default=0.004, ge=0.001, le=0.1)
-    weights: Literal["nearest", "blend", "from-file", "parts"] | None = None
+    weights: Literal["nearest", "blend", "from-file", "parts", "heat"] | None = None
+    max_stretch: float = Field(default=1.3, gt=1, le=10)  # `check SHOW --strain` fails past it (or below 1 / it)
 
     @model_validator(mode="after")
     def _one_source(self):
@@ -80,7 +86,7 @@ class ShellSpec(_Spec):
         if (self.generate == "sculpt") != (self.parts is not None):
             raise ValueError("`parts:` goes with `generate: sculpt`, and a sculpt needs its parts")
         if self.weights == "parts" and self.generate != "sculpt":
-            raise ValueError("weights: `parts` is the sculpt's own weights; use nearest, blend or from-file")
+            raise ValueError("weights: `parts` is the sculpt's own weights; use nearest, blend, heat or from-file")
         radii = self.radius_m.values() if isinstance(self.radius_m, dict) else [self.radius_m]
         if not all(0 < r <= 1 for r in radii):
             raise ValueError(f"radius_m: every radius must be > 0 and <= 1 m, got {self.radius_m!r}")

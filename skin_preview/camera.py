@@ -12,7 +12,9 @@ elevation up from the horizontal). The camera looks at the centre of the points'
 stands back until that box fills :data:`FILL_HEIGHT` of the image's height (or :data:`FILL_WIDTH` of
 its width, whichever binds first), so a puppet is as large in a 3/4 view as in a profile. ``--distance``
 fixes the distance instead (the puppet is then as large as that distance makes it, still centred).
-One camera serves a whole run: PNG, GIF, MP4 and contact sheet frames all share it.
+One camera serves a whole run: PNG, GIF, MP4 and contact sheet frames all share it. What it frames is the
+caller's choice (``controller.cli.preview_frames.camera_points``): a still its own pose, an animation or
+sheet the whole show, and :func:`focus_vertices` narrows either to the skin some bones carry (a face).
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ from kinematics import Rig
 from skin_preview.shell import ShellMesh
 from skin_preview.skinning import skin
 
-__all__ = ["CAMERA_PRESETS", "FILL_HEIGHT", "FILL_WIDTH", "FOVY_DEG", "CameraPose", "View", "framing_points",
-           "look_at_points"]
+__all__ = ["CAMERA_PRESETS", "FILL_HEIGHT", "FILL_WIDTH", "FOVY_DEG", "CameraPose", "View", "focus_bones",
+           "focus_vertices", "framing_points", "look_at_points"]
 
 #: (azimuth deg round from the front toward the puppet's right, elevation deg up from the horizontal).
 #: Three-quarter front, slightly above, is where a puppeteer stands to judge a figure.
@@ -53,6 +55,8 @@ FRAMING_VERTICES = 4000
 #: steps of the distance (2^-24 of the bracket: far below a pixel).
 FIT_PASSES = 6
 BISECTIONS = 24
+#: A vertex belongs to a --focus when at least this much of its weight is on the focused bones.
+FOCUS_WEIGHT = 0.5
 #: The camera keeps at least this fraction of the points' size between itself and the nearest of them.
 NEAR_FRACTION = 0.05
 
@@ -183,16 +187,47 @@ def _sample_frames(angles: np.ndarray) -> np.ndarray:
     return np.unique(np.concatenate([even, angles.argmin(axis=0), angles.argmax(axis=0)]))
 
 
-def framing_points(rig: Rig, shell: ShellMesh, angles=None, method: str = "dqs") -> np.ndarray:
+def framing_points(rig: Rig, shell: ShellMesh, angles=None, method: str = "dqs", vertices=None) -> np.ndarray:
     """Points ``(N, 3)`` (metres) a camera frames and the floor sits under: the rest shell and bones or, given
     ``angles (T, J)`` (radians), the shell deformed by ``method`` at the show's bounding frames
     (:func:`_sample_frames`; at most FRAMING_VERTICES of its vertices), so an arm raised anywhere in the show
-    stays in every picture."""
+    stays in every picture. ``vertices``: indices of the shell's vertices to frame (:func:`focus_vertices`),
+    default all; the bones are then left out."""
     rest = rig.rest()
-    if angles is None or not rig.n_bones or not shell.n_vertices:
+    chosen = np.arange(shell.n_vertices) if vertices is None else np.asarray(vertices, dtype=np.int64)
+    if angles is None or not rig.n_bones or not len(chosen):
+        if vertices is not None and len(chosen):
+            return shell.vertices[chosen]
         return np.concatenate([shell.vertices, rest[:, :3, 3], rig.tips(rest)])
     angles = np.atleast_2d(np.asarray(angles, dtype=np.float64))
     posed = rig.forward(angles[_sample_frames(angles)])
-    some = np.unique(np.linspace(0, shell.n_vertices - 1, FRAMING_VERTICES).round().astype(int))
+    some = chosen[np.unique(np.linspace(0, len(chosen) - 1, FRAMING_VERTICES).round().astype(int))]
     return skin(shell.vertices[some], shell.bone_indices[some], shell.bone_weights[some], rest, posed,
                 method).reshape(-1, 3)
+
+
+def focus_bones(rig: Rig, names) -> np.ndarray:
+    """Indices of the bones ``names`` and all their descendants; ValueError naming an unknown one."""
+    unknown = [n for n in names if n not in rig.bone_names]
+    if unknown or not names:
+        raise ValueError(f"{', '.join(map(repr, unknown)) or 'nothing'} is not a bone of rig {rig.name!r} "
+                         f"({rig.path}; allowed: {', '.join(rig.bone_names)})")
+    chosen = {rig.bone_names.index(n) for n in names}
+    for b in rig.parents_first:  # a parent is decided before its children
+        if rig.bones[b].parent in chosen:
+            chosen.add(b)
+    return np.array(sorted(chosen), dtype=np.int64)
+
+
+def focus_vertices(rig: Rig, shell: ShellMesh, names) -> np.ndarray:
+    """Indices of the shell's vertices whose weight on the bones ``names`` (and their descendants) is at least
+    FOCUS_WEIGHT: the part of the puppet those bones move. ValueError naming an unknown bone, or a bone set
+    that moves no vertex."""
+    bones = focus_bones(rig, names)
+    share = (np.isin(shell.bone_indices, bones) * shell.bone_weights).sum(axis=1)
+    chosen = np.flatnonzero(share >= FOCUS_WEIGHT)
+    if not len(chosen):
+        heaviest = np.bincount(shell.bone_indices[:, 0], minlength=rig.n_bones)
+        raise ValueError(f"{', '.join(map(repr, names))} moves no vertex of the {rig.name!r} shell; give a bone "
+                         f"that carries skin (e.g. {rig.bone_names[int(np.argmax(heaviest))]!r})")
+    return chosen

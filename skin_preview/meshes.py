@@ -171,7 +171,7 @@ def bone_radii(rig, radius: float = 0.02, bone_radius=None) -> np.ndarray:
 
 def tube(rig, radius: float = 0.02, ring_segments: int = 16, rings_per_bone: int = 8,
          cap_rings: int | None = None, *, taper: float = 0.0,
-         bone_radius=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+         bone_radius=None, joint_grading: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A smooth, closed foam sleeve around the bones in the rest pose, thick at the joints.
 
     Bones are grouped into straight chains: a bone that starts at its parent's tip (through
@@ -205,6 +205,11 @@ def tube(rig, radius: float = 0.02, ring_segments: int = 16, rings_per_bone: int
         In [0, 1): how much of its radius a bone loses from its joint to its tip (0: a capsule).
     bone_radius : mapping of str to float, optional
         Radius at the joint, metres, per bone name.
+    joint_grading : float
+        In [0, 1]: how much the rings crowd toward each bone's ends (its joint and its tip, the next
+        joint). Ring k of n sits at ``s = (1 - g) k/n + g (1 - cos(pi k/n)) / 2``: 0 is even steps; at
+        0.6 the rings at the joints are ~2.5x closer than at mid-bone, where a twisted joint's skin turns
+        (DQS turns each ring by its share of the twist: few rings there shear the quads into ridges).
 
     Returns
     -------
@@ -226,6 +231,8 @@ def tube(rig, radius: float = 0.02, ring_segments: int = 16, rings_per_bone: int
     taper = float(taper)
     if not 0.0 <= taper < 1.0:
         raise ValueError(f"taper: expected a fraction in [0, 1), got {taper}")
+    if not 0.0 <= joint_grading <= 1.0:
+        raise ValueError(f"joint_grading: expected a fraction in [0, 1], got {joint_grading}")
     cap_rings = max(2, ring_segments // 4) if cap_rings is None else cap_rings
     for name, value, least in (("ring_segments", ring_segments, 3), ("rings_per_bone", rings_per_bone, 1),
                                ("cap_rings", cap_rings, 1)):
@@ -236,7 +243,8 @@ def tube(rig, radius: float = 0.02, ring_segments: int = 16, rings_per_bone: int
     lengths = np.array([b.length for b in rig.bones])
     origins, dirs, normal_axes = rest[:, :3, 3], rest[:, :3, 0], rest[:, :3, 1]
     chains, points = _chains(rig, rest)
-    steps = np.arange(rings_per_bone) / rings_per_bone
+    even = np.arange(rings_per_bone) / rings_per_bone
+    steps = (1.0 - joint_grading) * even + joint_grading * 0.5 * (1.0 - np.cos(np.pi * even))
     parts = []
     for chain in chains:
         last = chain[-1]

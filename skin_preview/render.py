@@ -46,8 +46,8 @@ from kinematics.rotation_matrix import quat_from_matrix_impl
 
 from skin_preview.camera import View, framing_points, look_at_points
 from skin_preview.images import side_by_side
-from skin_preview.shell import ShellMesh
-from skin_preview.skinning import skin
+from skin_preview.shell import ShellMesh, pose
+from skin_preview.strain_paint import STRAIN_RGB, StrainPaint
 from skin_preview.studio import SHELL_RGB, add_studio
 from skin_preview.weights import bone_distances
 
@@ -92,6 +92,7 @@ class RenderOptions:
     fast: bool = True
     view: View = View()
     shadows: bool = True
+    strain: float | None = None  # a stretch limit: paint the shell by its strain (skin_preview.strain_paint)
 
     def __post_init__(self):
         for name in ("width", "height"):
@@ -100,6 +101,8 @@ class RenderOptions:
                 raise ValueError(f"{name}: expected whole pixels in 16..8192, got {value!r}")
         if self.shell_alpha is not None and not 0.0 < self.shell_alpha <= 1.0:
             raise ValueError(f"shell_alpha: expected a number in (0, 1], got {self.shell_alpha!r}")
+        if self.strain is not None and not self.strain > 1.0:
+            raise ValueError(f"strain: expected a stretch limit > 1, got {self.strain!r}")
 
     @property
     def alpha(self) -> float:
@@ -170,8 +173,10 @@ def _vertex_spacing(shell: ShellMesh) -> float:
     return float(np.median(np.linalg.norm(v[faces[:, 0]] - v[faces[:, 1]], axis=1))) or 0.01
 
 
-def _build_spec(rig: Rig, shell: ShellMesh, options: RenderOptions, frame: np.ndarray, mujoco):
-    """The preview's MjSpec and its floor shadow (None without ``options.shadows``)."""
+def _build_spec(rig: Rig, shell: ShellMesh, options: RenderOptions, frame: np.ndarray, mujoco, aim=None):
+    """The preview's MjSpec, its floor shadow (None without ``options.shadows``) and strain paint (None without
+    ``options.strain``); the camera frames ``aim``
+    (default ``frame``), the floor and lights sit round ``frame``."""
     spec = mujoco.MjSpec()
     spec.modelname = f"{rig.name}_shell_preview"
     lo, hi = frame.min(axis=0), frame.max(axis=0)
@@ -187,16 +192,12 @@ def _build_spec(rig: Rig, shell: ShellMesh, options: RenderOptions, frame: np.nd
     forward = puppet_forward(rig)
     shadow = add_studio(spec, frame, forward, options.shadows, mujoco, texel_m=_vertex_spacing(shell),
                         n_vertices=shell.n_vertices)
-    camera = look_at_points(frame, forward, options.width / options.height, options.view)
+    camera = look_at_points(frame if aim is None else aim, forward, options.width / options.height, options.view)
     vis.global_.fovy = camera.fovy_deg
     spec.worldbody.add_camera(name="preview", pos=camera.pos, xyaxes=camera.xyaxes, fovy=camera.fovy_deg)
     world = spec.worldbody
 
-    V = shell.n_vertices
-    spec.add_skin(name="shell", vert=shell.vertices.astype(np.float32).ravel().tolist(),
-                  face=shell.faces.astype(np.int32).ravel().tolist(), bodyname=["world"], bindpos=[0.0, 0.0, 0.0],
-                  bindquat=[1.0, 0.0, 0.0, 0.0], vertid=[list(range(V))], vertweight=[[1.0] * V],
-                  rgba=[*options.shell_rgb, options.alpha])
+    paint = _add_shell_skin(spec, shell, options, mujoco)
 
     if options.skeleton:
         thick = _thickness(rig, shell)
@@ -209,7 +210,28 @@ def _build_spec(rig: Rig, shell: ShellMesh, options: RenderOptions, frame: np.nd
             if bone.joint >= 0 or bone.length <= bone_r:
                 body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[joint_r, 0, 0], rgba=[*JOINT_RGB, 1.0],
                               contype=0, conaffinity=0)
-    return spec, shadow
+    return spec, shadow, paint
+
+
+def _add_shell_skin(spec, shell: ShellMesh, options: RenderOptions, mujoco) -> StrainPaint | None:
+    """The shell as a skin on the world body; with ``options.strain``, on its own corners with the strain texture
+    (returned, to be redrawn each frame)."""
+    vertices, faces, paint, extra = shell.vertices, shell.faces, None, {}
+    if options.strain is not None:
+        paint = StrainPaint(shell.vertices, shell.faces, options.strain)
+        spec.add_texture(name="strain", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT,
+                         rgb1=[1.0, 1.0, 1.0], rgb2=[1.0, 1.0, 1.0], width=paint.cols, height=paint.rows)
+        spec.add_material(name="strain", textures=["", "strain"], texrepeat=[1.0, 1.0], texuniform=False,
+                          rgba=[*STRAIN_RGB, options.alpha], specular=0.2, shininess=0.2)
+        vertices, faces = paint.corners(shell.vertices), paint.corner_faces()
+        extra = {"texcoord": paint.texcoords().astype(np.float32).ravel().tolist(), "material": "strain"}
+    V = len(vertices)
+    rgb = STRAIN_RGB if paint is not None else options.shell_rgb
+    spec.add_skin(name="shell", vert=vertices.astype(np.float32).ravel().tolist(),
+                  face=faces.astype(np.int32).ravel().tolist(), bodyname=["world"], bindpos=[0.0, 0.0, 0.0],
+                  bindquat=[1.0, 0.0, 0.0, 0.0], vertid=[list(range(V))], vertweight=[[1.0] * V],
+                  rgba=[*rgb, options.alpha], **extra)
+    return paint
 
 
 def _gl_context_class(mujoco):
@@ -241,7 +263,7 @@ class ShellRenderer:
     ...     image = r.render(vertices, rig.forward(angles))   # (240, 320, 3) uint8
     """
 
-    def __init__(self, rig: Rig, shell: ShellMesh, options: RenderOptions | None = None, frame=None):
+    def __init__(self, rig: Rig, shell: ShellMesh, options: RenderOptions | None = None, frame=None, aim=None):
         mujoco = import_mujoco()
         self._mujoco = mujoco
         self._gl = self._context = None
@@ -250,8 +272,14 @@ class ShellRenderer:
         frame = framing_points(rig, shell) if frame is None else np.asarray(frame, dtype=np.float64)
         if frame.ndim != 2 or frame.shape[1:] != (3,) or len(frame) == 0 or not np.all(np.isfinite(frame)):
             raise ValueError(f"frame: expected finite points of shape (N, 3), N >= 1, got {frame.shape}")
-        spec, self._shadow = _build_spec(rig, shell, self.options, frame, mujoco)
+        aim = None if aim is None else np.asarray(aim, dtype=np.float64).reshape(-1, 3)
+        spec, self._shadow, self._paint = _build_spec(rig, shell, self.options, frame, mujoco, aim)
         self.model = spec.compile()
+        if self._paint is not None:
+            texture = self.model.texture("strain")
+            size = self._paint.rows * self._paint.cols * 3
+            self._paint_texels = slice(int(texture.adr[0]), int(texture.adr[0]) + size)
+            self._paint_id = texture.id
         if self._shadow is not None:
             texture = self.model.texture("shadow")
             size = self._shadow.rows * self._shadow.cols * 3
@@ -323,8 +351,15 @@ class ShellRenderer:
         scene = self._scene
         mujoco.mjv_updateScene(self.model, self.data, self._option, None, self._camera,
                                mujoco.mjtCatBit.mjCAT_ALL, scene)
-        scene.skinvert[:] = v.astype(np.float32).ravel()
-        scene.skinnormal[:] = vertex_normals(v, self.shell.faces).astype(np.float32).ravel()
+        normals = vertex_normals(v, self.shell.faces)
+        if self._paint is not None:  # the painted skin is on the triangles' own corners
+            self.model.tex_data[self._paint_texels] = self._paint.texels(v).ravel()
+            mujoco.mjr_uploadTexture(self.model, self._context, self._paint_id)
+            drawn, normals = self._paint.corners(v), self._paint.corners(normals)
+        else:
+            drawn = v
+        scene.skinvert[:] = drawn.astype(np.float32).ravel()
+        scene.skinnormal[:] = normals.astype(np.float32).ravel()
         if self._shadow is not None:
             self.model.tex_data[self._shadow_texels] = self._shadow.image(v).ravel()
             mujoco.mjr_uploadTexture(self.model, self._context, self._shadow_id)
@@ -337,13 +372,14 @@ class ShellRenderer:
 
 
 def render_frames(rig: Rig, shell: ShellMesh, angles, methods: Sequence[str] = ("dqs",),
-                  options: RenderOptions | None = None, frame=None,
+                  options: RenderOptions | None = None, frame=None, aim=None,
                   on_frame: Callable[[int], None] | None = None, chunk: int = 16) -> Iterator[np.ndarray]:
     """Render poses one frame at a time (a generator: frames are not all kept).
 
     angles : (T, J) float, radians. methods : skinning methods; two or more give side-by-side
     panels labelled with the method (:data:`METHOD_TITLES`), ``(H, len(methods) W, 3)``. ``frame (N, 3)``:
-    the points to frame, default :func:`framing_points` over all of ``angles`` (one fixed camera for the whole run).
+    the points the floor sits under, default :func:`framing_points` over all of ``angles`` (one fixed camera for the
+    whole run); ``aim (M, 3)``: the points the camera frames, default ``frame``.
     ``on_frame(i)`` is called after frame i (for a progress bar). Poses are skinned ``chunk`` frames
     at a time.
     """
@@ -351,10 +387,10 @@ def render_frames(rig: Rig, shell: ShellMesh, angles, methods: Sequence[str] = (
     rest = rig.rest()
     frame = np.concatenate([framing_points(rig, shell, angles, m) for m in methods]) if frame is None else frame
     titles = [METHOD_TITLES.get(m, m) for m in methods]
-    with ShellRenderer(rig, shell, options, frame) as renderer:
+    with ShellRenderer(rig, shell, options, frame, aim) as renderer:
         for start in range(0, len(angles), chunk):
             posed = rig.forward(angles[start:start + chunk])
-            deformed = [skin(shell.vertices, shell.bone_indices, shell.bone_weights, rest, posed, m) for m in methods]
+            deformed = [pose(shell, rest, posed, m) for m in methods]  # skinned, and the rig's cages
             for k in range(len(posed)):
                 panels = [renderer.render(d[k], posed[k]) for d in deformed]
                 yield panels[0] if len(panels) == 1 else side_by_side(panels, titles)

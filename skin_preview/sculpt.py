@@ -15,7 +15,8 @@ exponential smooth union (Quilez, "smooth minimum", 2013)::
 
     f = -k log sum_i exp(-d_i / k)          k = blend_m
 
-built in file order: each part is added (``f = -k log(exp(-f / k) + exp(-d_i / k))``) or, with ``carve``,
+built in file order (``k`` the part's own ``blend_m`` where it has one: an eyeball melts into its socket
+over a millimetre, a jaw into the cheeks over a centimetre): each part is added (``f = -k log(exp(-f / k) + exp(-d_i / k))``) or, with ``carve``,
 cut from what the parts before it made (``f = k log(exp(f / k) + exp(-d_c / k))``, the matching smooth
 maximum), so a part listed after a carve (an eyeball after its socket) is not cut.
 ``df/dd_i = exp(-d_i / k) / sum_j exp(-d_j / k)`` is part i's share of the surface at a point; a vertex's
@@ -24,7 +25,8 @@ moves rigidly on its own side of a blend), the K = 4 largest kept and renormalis
 only inside its box grown by :data:`REACH` blend radii, beyond which its share is below ``exp(-REACH)``.
 
 scikit-image's ``measure.marching_cubes`` (Lewiner) meshes the field: closed wherever the field is
-positive at the grid's border, which the grown boxes guarantee. Nothing is cached.
+positive at the grid's border, which the grown boxes guarantee; three Taubin passes (:func:`_taubin`) then
+soften its cell-sized terraces. Nothing is cached.
 """
 
 from __future__ import annotations
@@ -40,6 +42,10 @@ REACH = 8.0
 #: The weights' blend is this many times sharper than the surface's: over a blend as wide as the
 #: surface's, a jaw's weights would leak into the upper lip and stretch it when the jaw opens.
 WEIGHT_SHARPNESS = 4.0
+
+#: Taubin smoothing passes over the marching-cubes mesh: three soften its terraces (well under a cell high)
+#: and move the surface by a small fraction of a cell.
+SMOOTHING_PASSES = 3
 
 #: Influences per vertex (the shell's K).
 INFLUENCES = 4
@@ -118,35 +124,37 @@ def part_distances(points: np.ndarray, rig, parts) -> np.ndarray:
 def _field(placed, k: float, cell: float):
     """The parts combined in file order on a grid: (field (nx, ny, nz), grid origin (3,)).
 
-    placed : [(carve, geometry)]: each part is smoothly added to, or carved from, what the parts before
-    it made, so an eyeball listed after its socket's carve sits in the socket.
+    placed : [(carve, geometry, k)]: each part is smoothly added to, or carved from, what the parts before
+    it made, over its blend radius k (at most the shell's ``k``), so an eyeball listed after its socket's carve
+    sits in the socket.
     """
     reach = REACH * k
-    boxes = [_box(geo) for _, geo in placed]
+    boxes = [_box(geo) for _, geo, _ in placed]
     lo = np.min([b[0] for b in boxes], axis=0) - reach - 2 * cell
     hi = np.max([b[1] for b in boxes], axis=0) + reach + 2 * cell
     shape = np.ceil((hi - lo) / cell).astype(int) + 1
     axes = [lo[i] + cell * np.arange(shape[i]) for i in range(3)]
     field = np.full(shape, reach)  # empty space: outside every part by its reach
 
-    for (carve, geo), (blo, bhi) in zip(placed, boxes):
-        # Beyond its box grown by the reach, a part changes the field by under exp(-REACH) of k.
-        i0 = np.maximum(np.floor((blo - reach - lo) / cell).astype(int), 0)
-        i1 = np.minimum(np.ceil((bhi + reach - lo) / cell).astype(int) + 1, shape)
+    for (carve, geo, kp), (blo, bhi) in zip(placed, boxes):
+        # Beyond its box grown by its reach, a part changes the field by under exp(-REACH) of its k.
+        i0 = np.maximum(np.floor((blo - REACH * kp - lo) / cell).astype(int), 0)
+        i1 = np.minimum(np.ceil((bhi + REACH * kp - lo) / cell).astype(int) + 1, shape)
         sl = tuple(slice(i0[i], i1[i]) for i in range(3))
         grid = np.stack(np.meshgrid(*(axes[i][sl[i]] for i in range(3)), indexing="ij"), axis=-1)
         d = _distance(grid, geo)
         if carve:
-            field[sl] = k * np.logaddexp(field[sl] / k, -d / k)
+            field[sl] = kp * np.logaddexp(field[sl] / kp, -d / kp)
         else:
-            field[sl] = -k * np.logaddexp(-field[sl] / k, -d / k)
+            field[sl] = -kp * np.logaddexp(-field[sl] / kp, -d / kp)
     return field, lo
 
 
-def _weights(vertices, placed, n_bones: int, k: float):
-    """(V, K) bone indices and weights: each bone's parts' share of the union at each vertex."""
+def _weights(vertices, placed, n_bones: int, width):
+    """(V, K) bone indices and weights: each bone's parts' share of the union at each vertex; ``width`` (P,) the
+    parts' weight blend, metres (each part's blend radius / WEIGHT_SHARPNESS)."""
     d = np.stack([_distance(vertices, geo) for _, geo in placed], axis=-1)  # (V, P)
-    logits = -d * (WEIGHT_SHARPNESS / k)
+    logits = -d / np.asarray(width, float)
     share = np.exp(logits - logits.max(axis=1, keepdims=True))
     bones = np.array([b for b, _ in placed])
     per_bone = np.zeros((len(vertices), n_bones))
@@ -192,20 +200,38 @@ def sculpt(rig, parts, blend_m: float = 0.01, cell_m: float = 0.004):
     unknown = sorted({p.bone for p in parts} - set(rig.bone_names))
     if unknown:
         raise ValueError(f"parts: no bone named {', '.join(map(repr, unknown))} (allowed: {', '.join(rig.bone_names)})")
-    placed = _placed(rig, [p for p in parts if not p.carve])
+    added = [p for p in parts if not p.carve]
+    placed = _placed(rig, added)
     if not placed:
         raise ValueError("parts: every part is carved; a sculpt needs at least one part to add")
-    ordered = [(p.carve, geo) for p, (_, geo) in zip(parts, _placed(rig, parts))]
+    own = [min(k, float(getattr(p, "blend_m", None) or k)) for p in parts]
+    ordered = [(p.carve, geo, kp) for p, (_, geo), kp in zip(parts, _placed(rig, parts), own)]
     field, origin = _field(ordered, k, cell)
     verts, faces, normals, _ = marching_cubes(field, level=0.0, spacing=(cell,) * 3, allow_degenerate=False)
-    vertices = verts.astype(np.float64) + origin
     faces = faces.astype(np.int64)
+    vertices = _taubin(verts.astype(np.float64) + origin, faces)
     normals = -normals.astype(np.float64)  # skimage's point down the field (inward, f < 0 inside)
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
     if _signed_volume(vertices, faces) < 0:  # orient counter-clockwise seen from outside
         faces = faces[:, ::-1].copy()
-    idx, w = _weights(vertices, placed, rig.n_bones, k)
+    width = [kp / WEIGHT_SHARPNESS for p, kp in zip(parts, own) if not p.carve]
+    idx, w = _weights(vertices, placed, rig.n_bones, width)
     return vertices, faces, normals, idx, w
+
+
+def _taubin(vertices, faces, passes: int = SMOOTHING_PASSES, lam: float = 0.5, mu: float = -0.53):
+    """Taubin's lambda|mu smoothing (1995): each pass moves every vertex ``lam`` of the way to its neighbours'
+    mean, then ``mu`` (negative: back out), which damps the cell-sized terraces of marching cubes on gently
+    curved forms without shrinking the shape as plain Laplacian smoothing does."""
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    i, j = edges[:, 0], edges[:, 1]  # each edge appears once per direction in a closed mesh
+    count = np.maximum(np.bincount(i, minlength=len(vertices)), 1).astype(float)[:, None]
+    v = vertices
+    for _ in range(passes):
+        for step in (lam, mu):
+            mean = np.stack([np.bincount(i, weights=v[j, a], minlength=len(v)) for a in range(3)], axis=1) / count
+            v = v + step * (mean - v)
+    return v
 
 
 def _signed_volume(vertices, faces) -> float:

@@ -15,6 +15,7 @@ Where it comes from (:func:`shell_for`), after the rig file's ``shell:`` block:
   ``parts``; a rig with no ``shell:`` block gets a plain 2 cm tube with blend weights.
 - ``weights: nearest | blend`` are computed from the rest pose (:mod:`skin_preview.weights`);
   ``weights: parts`` (a sculpt's default) are the sculpt's own: each part's share of the surface;
+  ``weights: heat`` is bone heat (:mod:`skin_preview.heat`): heat diffused over the surface from the bones;
   ``weights: from-file`` reads :func:`weights_path`: ``<mesh stem>.weights.npz`` beside the mesh
   file (``shells/arm3.obj`` -> ``shells/arm3.weights.npz``), or, for a generated tube,
   ``<rig stem>.weights.npz`` beside the rig file (``rigs/arm3.yaml`` -> ``rigs/arm3.weights.npz``).
@@ -38,13 +39,17 @@ from skin_preview.sculpt import sculpt
 from skin_preview.skinning import skin
 from skin_preview.weights import blend_weights, load_weights, nearest_weights
 
-__all__ = ["INFLUENCES", "WEIGHT_METHODS", "ShellMesh", "deform", "shell_for", "weights_path"]
+#: The rig file's tube: rings crowded toward the joints, where a twist or a bend turns the skin (few rings there
+#: shear into ridges under a 150 deg wrist twist); a few thousand vertices, still far under a sculpt's.
+RIG_TUBE = dict(ring_segments=24, rings_per_bone=24, joint_grading=0.5)
+
+__all__ = ["INFLUENCES", "WEIGHT_METHODS", "ShellMesh", "deform", "pose", "shell_for", "weights_path"]
 
 #: Bone influences per vertex (K) of computed weights: four is the common GPU skinning limit
 #: and more than any puppet joint needs (a vertex rarely sits near more than two bones).
 INFLUENCES = 4
 
-WEIGHT_METHODS = ("nearest", "blend", "from-file", "parts")
+WEIGHT_METHODS = ("nearest", "blend", "from-file", "parts", "heat")
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,6 +61,7 @@ class ShellMesh:
     normals: np.ndarray
     bone_indices: np.ndarray
     bone_weights: np.ndarray
+    cages: tuple = ()  # skin_preview.cage_part.CagePart rows: the rig's soft parts, applied by pose()
 
     def __post_init__(self):
         for name, dtype in (("vertices", np.float64), ("faces", np.int64), ("normals", np.float64),
@@ -93,7 +99,8 @@ def _mesh(rig: Rig):
         v, f, n, idx, w = sculpt(rig, shell.parts, shell.blend_m, shell.cell_m)
         return v, f, n, (idx, w)
     if shell.mesh is None:
-        return (*tube(rig, radius=shell.radius_m, taper=shell.taper, bone_radius=dict(shell.radius_by_bone)), None)
+        return (*tube(rig, radius=shell.radius_m, taper=shell.taper, bone_radius=dict(shell.radius_by_bone),
+                      **RIG_TUBE), None)
     try:
         return (*load_mesh(shell.mesh, rig=rig), None)
     except (FileNotFoundError, ValueError) as exc:
@@ -106,7 +113,7 @@ def shell_for(rig: Rig, method_weights: str | None = None) -> ShellMesh:
     Parameters
     ----------
     rig : kinematics.Rig
-    method_weights : {"nearest", "blend", "from-file", "parts"}, optional
+    method_weights : {"nearest", "blend", "from-file", "parts", "heat"}, optional
         Overrides the rig file's ``shell.weights`` (default: the rig's, or ``"blend"`` for a rig
         without a ``shell:`` block).
 
@@ -135,14 +142,23 @@ def shell_for(rig: Rig, method_weights: str | None = None) -> ShellMesh:
         idx, w = nearest_weights(vertices, rig, k=INFLUENCES)
     elif method_weights == "blend":
         idx, w = blend_weights(vertices, rig, k=INFLUENCES)
+    elif method_weights == "heat":  # bone heat: a sparse solve over the surface, ~1 s on the hero shell
+        from skin_preview.heat import heat_weights
+
+        idx, w = heat_weights(vertices, faces, rig, k=INFLUENCES)
     elif method_weights == "parts":
         if own is None:
             raise ConfigError([f"{Path(rig.path).name}: shell.weights: `parts` needs a `generate: sculpt` shell;"
-                               " use nearest, blend or from-file"])
+                               " use nearest, blend, heat or from-file"])
         idx, w = own
     else:
         idx, w = _weights_from_file(rig, len(vertices))
-    return ShellMesh(vertices, faces, normals, idx, w)
+    cages = ()
+    if rig.cages:  # coordinates once per shell, at rest
+        from skin_preview.cage_part import cage_parts
+
+        cages = cage_parts(rig, vertices, idx, w)
+    return ShellMesh(vertices, faces, normals, idx, w, cages)
 
 
 def _weights_from_file(rig: Rig, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
@@ -167,4 +183,15 @@ def deform(shell: ShellMesh, rig: Rig, angles, method: str = "dqs") -> np.ndarra
     angles : (J,) or (T, J) float, radians, rig joint order.
     returns : (V, 3) or (T, V, 3) float64, world coordinates, metres.
     """
-    return skin(shell.vertices, shell.bone_indices, shell.bone_weights, rig.rest(), rig.forward(angles), method)
+    return pose(shell, rig.rest(), rig.forward(angles), method)
+
+
+def pose(shell: ShellMesh, rest, posed, method: str = "dqs") -> np.ndarray:
+    """The shell skinned from the rest bone matrices ``rest (B, 4, 4)`` to ``posed (B, 4, 4)`` or ``(T, B, 4, 4)``,
+    with its cages (the rig's ``cages:``) carrying their parts: ``(V, 3)`` or ``(T, V, 3)`` float64."""
+    skinned = skin(shell.vertices, shell.bone_indices, shell.bone_weights, rest, posed, method)
+    if not shell.cages:
+        return skinned
+    from skin_preview.cage_part import apply_cages
+
+    return apply_cages(shell.cages, skinned, rest, posed)

@@ -156,7 +156,7 @@ def strain_by_bone(rig, shell, times, angles, method: str = "dqs") -> list[BoneS
     list of BoneStrain
         Bones that own at least one vertex, in rig order.
     """
-    from skin_preview.skinning import skin
+    from skin_preview.shell import pose
 
     times = np.asarray(times, dtype=np.float64)
     angles = np.asarray(angles, dtype=np.float64)
@@ -171,8 +171,7 @@ def strain_by_bone(rig, shell, times, angles, method: str = "dqs") -> list[BoneS
     lo_t = np.zeros(rig.n_bones)
     for start in range(0, len(times), FRAME_BLOCK):
         block = slice(start, start + FRAME_BLOCK)
-        posed = skin(shell.vertices, shell.bone_indices, shell.bone_weights, rig.rest(), rig.forward(angles[block]),
-                     method)
+        posed = pose(shell, rig.rest(), rig.forward(angles[block]), method)  # skinned, and the rig's cages
         per_vertex = vertex_strain(rest, principal_stretches(rest, posed))  # (t, V, 2)
         for b in np.unique(owner):
             region = per_vertex[:, owner == b]  # (t, n, 2)

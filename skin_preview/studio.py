@@ -34,9 +34,9 @@ FLOOR_RGB = (0.62, 0.63, 0.65)
 FLOOR_LINE_RGB = (0.58, 0.59, 0.61)  # the desk's grid lines
 #: name: (azimuth deg, elevation deg, diffuse, specular, casts the shadow).
 LIGHTS = {
-    "key": (-60.0, 50.0, 0.62, 0.25, True),
+    "key": (-60.0, 50.0, 0.62, 0.08, True),
     "fill": (45.0, 15.0, 0.28, 0.0, False),
-    "rim": (170.0, 35.0, 0.45, 0.35, False),
+    "rim": (170.0, 35.0, 0.45, 0.10, False),
 }
 AMBIENT = 0.22
 #: How far out (x the puppet's size) the lights stand (directional lights: only for MuJoCo's bookkeeping).

@@ -101,24 +101,46 @@ bones:
 #   brow_l: x out to the left, y forward, z down      brow_r: x out to the right, y forward, z up
 shell:
   generate: sculpt
-  blend_m: 0.008
-  cell_m: 0.003
+  blend_m: 0.012             # the big forms melt over ~1 cm; eyes, lids, brows, mouth have their own, crisper
+  cell_m: 0.0025
   parts:
     - {bone: mount, shape: capsule, radius_m: 0.024, offset_m: [-0.01, 0, 0], to_m: [0.04, 0, 0]}      # neck
     - {bone: head, shape: capsule, radius_m: 0.025, offset_m: [0.0, -0.008, 0], to_m: [0.04, -0.01, 0]}
-    - {bone: head, shape: ellipsoid, radii_m: [0.064, 0.060, 0.055], offset_m: [0.084, -0.010, 0]}  # cranium
-    - {bone: head, shape: ellipsoid, radii_m: [0.030, 0.040, 0.044], offset_m: [0.040, 0.020, 0]}   # cheeks, upper lip
-    - {bone: head, shape: cone, radius_m: 0.007, end_radius_m: 0.011, offset_m: [0.068, 0.055, 0], to_m: [0.052, 0.070, 0]}  # nose
-    - {bone: head, shape: ellipsoid, radii_m: [0.020, 0.012, 0.007], offset_m: [0.080, -0.010, 0.053]}  # ears
-    - {bone: head, shape: ellipsoid, radii_m: [0.020, 0.012, 0.007], offset_m: [0.080, -0.010, -0.053]}
-    - {bone: head, shape: sphere, radius_m: 0.0175, offset_m: [0.070, 0.046, 0.022], carve: true}   # eye sockets
-    - {bone: head, shape: sphere, radius_m: 0.0175, offset_m: [0.070, 0.046, -0.022], carve: true}
-    - {bone: gaze, shape: sphere, radius_m: 0.0135, offset_m: [-0.002, 0, 0.022]}     # eyeballs
-    - {bone: gaze, shape: sphere, radius_m: 0.0135, offset_m: [-0.002, 0, -0.022]}
-    - {bone: gaze, shape: sphere, radius_m: 0.0055, offset_m: [0.0105, 0, 0.022]}     # corneas: show the gaze
-    - {bone: gaze, shape: sphere, radius_m: 0.0055, offset_m: [0.0105, 0, -0.022]}
-    - {bone: brow_l, shape: capsule, radius_m: 0.0045, offset_m: [-0.008, 0.003, -0.002], to_m: [0.014, -0.006, 0.0]}
-    - {bone: brow_r, shape: capsule, radius_m: 0.0045, offset_m: [-0.008, 0.003, 0.002], to_m: [0.014, -0.006, 0.0]}
-    - {bone: jaw, shape: ellipsoid, radii_m: [0.028, 0.024, 0.040], offset_m: [0.016, 0.016, 0]}   # jaw
-    - {bone: jaw, shape: sphere, radius_m: 0.015, offset_m: [0.032, 0.022, 0]}                     # chin
-    - {bone: head, shape: ellipsoid, radii_m: [0.004, 0.024, 0.026], offset_m: [0.020, 0.064, 0], carve: true}  # mouth
+    - {bone: head, shape: ellipsoid, radii_m: [0.057, 0.056, 0.054], offset_m: [0.090, -0.006, 0]}  # cranium
+    - {bone: head, shape: ellipsoid, radii_m: [0.030, 0.038, 0.048], offset_m: [0.045, 0.016, 0]}   # cheeks, upper lip
+    - {bone: head, shape: cone, radius_m: 0.006, end_radius_m: 0.010, offset_m: [0.066, 0.052, 0], to_m: [0.053, 0.066, 0], blend_m: 0.005}  # nose
+    - {bone: head, shape: ellipsoid, radii_m: [0.020, 0.011, 0.007], offset_m: [0.080, -0.010, 0.051], blend_m: 0.005}  # ears
+    - {bone: head, shape: ellipsoid, radii_m: [0.020, 0.011, 0.007], offset_m: [0.080, -0.010, -0.051], blend_m: 0.005}
+    - {bone: jaw, shape: ellipsoid, radii_m: [0.024, 0.016, 0.040], offset_m: [0.000, 0.012, 0]}   # jaw
+    - {bone: jaw, shape: ellipsoid, radii_m: [0.010, 0.010, 0.016], offset_m: [0.020, 0.018, 0], blend_m: 0.006}  # chin
+    - {bone: head, shape: ellipsoid, radii_m: [0.004, 0.016, 0.021], offset_m: [0.021, 0.062, 0], carve: true, blend_m: 0.002}  # mouth
+    - {bone: head, shape: sphere, radius_m: 0.019, offset_m: [0.070, 0.048, 0.023], carve: true, blend_m: 0.003}   # eye sockets
+    - {bone: head, shape: sphere, radius_m: 0.019, offset_m: [0.070, 0.048, -0.023], carve: true, blend_m: 0.003}
+    - {bone: gaze, shape: sphere, radius_m: 0.0155, offset_m: [-0.002, 0, 0.023], blend_m: 0.0015}     # eyeballs
+    - {bone: gaze, shape: sphere, radius_m: 0.0155, offset_m: [-0.002, 0, -0.023], blend_m: 0.0015}
+    - {bone: gaze, shape: sphere, radius_m: 0.006, offset_m: [0.0115, 0, 0.023], blend_m: 0.0015}    # corneas: show the gaze
+    - {bone: gaze, shape: sphere, radius_m: 0.006, offset_m: [0.0115, 0, -0.023], blend_m: 0.0015}
+    - {bone: head, shape: ellipsoid, radii_m: [0.008, 0.0165, 0.0175], offset_m: [0.087, 0.044, 0.023], blend_m: 0.002}  # upper lids (fixed)
+    - {bone: head, shape: ellipsoid, radii_m: [0.008, 0.0165, 0.0175], offset_m: [0.087, 0.044, -0.023], blend_m: 0.002}
+    - {bone: brow_l, shape: capsule, radius_m: 0.0032, offset_m: [-0.006, 0.0, -0.006], to_m: [0.014, -0.004, -0.006], blend_m: 0.004}
+    - {bone: brow_r, shape: capsule, radius_m: 0.0032, offset_m: [-0.006, 0.0, 0.006], to_m: [0.014, -0.004, 0.006], blend_m: 0.004}
+# The lips are soft parts: two cages (made by make_head_lips_cage.py), one round the lower lip and chin, one round
+# the upper lip, meeting along the mouth, carry the shell inside them by mean-value coordinates. Opening the jaw
+# then stretches the lips smoothly from the chin to the corners instead of along the seam between the jaw's and
+# the head's weights (at 30 deg: no face triangle past 1.3x, against 8 % of them without the cages).
+cages:
+  lower_lip:
+    mesh: head_lower_lip_cage.obj
+    part: inside                  # every shell vertex inside the cage
+    falloff_m: 0.003              # fully caged from 3 mm inside its surface
+    default: {bone: jaw}          # the ring under the chin and the middle of the lower lip follow the jaw
+    vertices:
+      6,9: {bones: {head: 0.5, jaw: 0.5}}    # the mouth's right corner: half with the head, half with the jaw
+      8,11: {bones: {head: 0.5, jaw: 0.5}}   # the left corner
+  upper_lip:
+    mesh: head_upper_lip_cage.obj
+    falloff_m: 0.003
+    default: {bone: head}         # under the nose and the middle of the upper lip stay with the head
+    vertices:
+      0,3: {bones: {head: 0.5, jaw: 0.5}}    # the corners, as the lower cage's
+      2,5: {bones: {head: 0.5, jaw: 0.5}}

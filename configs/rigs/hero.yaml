@@ -177,45 +177,50 @@ bones:
 #   arms and hands, hanging: x down, y forward
 shell:
   generate: sculpt
-  blend_m: 0.01
-  cell_m: 0.006
+  blend_m: 0.02             # the robe, belly and chest melt into one smooth torso; face and hands are crisper
+  cell_m: 0.007
   parts:
-    - {bone: pelvis, shape: ellipsoid, radii_m: [0.24, 0.115, 0.115], offset_m: [-0.10, 0, 0]}      # robe
-    - {bone: pelvis, shape: ellipsoid, radii_m: [0.09, 0.105, 0.12], offset_m: [0.05, 0, 0]}        # hips
-    - {bone: torso, shape: ellipsoid, radii_m: [0.12, 0.10, 0.11], offset_m: [0.06, 0.005, 0]}     # belly
-    - {bone: torso, shape: ellipsoid, radii_m: [0.14, 0.105, 0.125], offset_m: [0.21, 0.01, 0]}    # chest
+    # The robe hangs from the torso and turns with it (the pelvis is the mount): one long form from the floor to
+    # the chest, and the chest over it; stacked shorter parts melt with a groove at each seam, which shades as
+    # a stripe across the torso.
+    - {bone: torso, shape: ellipsoid, radii_m: [0.40, 0.112, 0.13], offset_m: [-0.07, 0.0, 0]}      # robe
+    - {bone: torso, shape: ellipsoid, radii_m: [0.15, 0.105, 0.14], offset_m: [0.20, 0.01, 0]}      # chest
     - {bone: neck_upper, shape: capsule, radius_m: 0.042, offset_m: [-0.04, 0, 0], to_m: [0.07, 0.005, 0]}
-    - {bone: head, shape: ellipsoid, radii_m: [0.10, 0.095, 0.088], offset_m: [0.12, 0.0, 0]}      # cranium
-    - {bone: head, shape: ellipsoid, radii_m: [0.045, 0.055, 0.070], offset_m: [0.065, 0.045, 0]}  # cheeks, upper lip
-    - {bone: head, shape: cone, radius_m: 0.012, end_radius_m: 0.017, offset_m: [0.11, 0.095, 0], to_m: [0.085, 0.118, 0]}  # nose
-    - {bone: head, shape: ellipsoid, radii_m: [0.032, 0.020, 0.010], offset_m: [0.11, -0.005, 0.088]}   # ears
-    - {bone: head, shape: ellipsoid, radii_m: [0.032, 0.020, 0.010], offset_m: [0.11, -0.005, -0.088]}
-    - {bone: head, shape: ellipsoid, radii_m: [0.005, 0.035, 0.040], offset_m: [0.030, 0.100, 0], carve: true}  # mouth
-    - {bone: jaw, shape: ellipsoid, radii_m: [0.040, 0.030, 0.060], offset_m: [0.020, 0.020, 0]}   # jaw
-    - {bone: jaw, shape: sphere, radius_m: 0.020, offset_m: [0.045, 0.030, 0]}                    # chin
-    - {bone: gaze, shape: sphere, radius_m: 0.021, offset_m: [-0.004, 0, 0.035]}                  # eyeballs
-    - {bone: gaze, shape: sphere, radius_m: 0.021, offset_m: [-0.004, 0, -0.035]}
-    - {bone: gaze, shape: sphere, radius_m: 0.008, offset_m: [0.014, 0, 0.035]}                   # corneas
-    - {bone: gaze, shape: sphere, radius_m: 0.008, offset_m: [0.014, 0, -0.035]}
-    - {bone: lids, shape: ellipsoid, radii_m: [0.016, 0.009, 0.022], offset_m: [0.004, -0.013, 0.035]}   # lids
-    - {bone: lids, shape: ellipsoid, radii_m: [0.016, 0.009, 0.022], offset_m: [0.004, -0.013, -0.035]}
-    - {bone: brow_l, shape: capsule, radius_m: 0.008, offset_m: [-0.012, 0.004, 0], to_m: [0.022, -0.010, 0]}
-    - {bone: brow_r, shape: capsule, radius_m: 0.008, offset_m: [-0.012, 0.004, 0], to_m: [0.022, -0.010, 0]}
-    - {bone: clavicle_l, shape: capsule, radius_m: 0.052, offset_m: [0.02, 0, 0], to_m: [0.15, 0, 0]}   # shoulder
-    - {bone: upper_arm_l, shape: cone, radius_m: 0.048, end_radius_m: 0.038, to_m: [0.28, 0, 0]}
-    - {bone: forearm_l, shape: cone, radius_m: 0.040, end_radius_m: 0.029, to_m: [0.25, 0, 0]}
-    - {bone: hand_l, shape: ellipsoid, radii_m: [0.055, 0.042, 0.019], offset_m: [0.05, 0, 0]}      # palm
-    - {bone: hand_l, shape: capsule, radius_m: 0.011, offset_m: [0.025, 0.03, 0], to_m: [0.075, 0.052, 0]}  # thumb
-    - {bone: fingers_l, shape: capsule, radius_m: 0.0085, offset_m: [0.0, -0.028, 0], to_m: [0.055, -0.028, 0]}
-    - {bone: fingers_l, shape: capsule, radius_m: 0.0090, offset_m: [0.0, -0.0095, 0], to_m: [0.068, -0.0095, 0]}
-    - {bone: fingers_l, shape: capsule, radius_m: 0.0090, offset_m: [0.0, 0.0095, 0], to_m: [0.072, 0.0095, 0]}
-    - {bone: fingers_l, shape: capsule, radius_m: 0.0085, offset_m: [0.0, 0.028, 0], to_m: [0.064, 0.028, 0]}
-    - {bone: clavicle_r, shape: capsule, radius_m: 0.052, offset_m: [0.02, 0, 0], to_m: [0.15, 0, 0]}   # shoulder
-    - {bone: upper_arm_r, shape: cone, radius_m: 0.048, end_radius_m: 0.038, to_m: [0.28, 0, 0]}
-    - {bone: forearm_r, shape: cone, radius_m: 0.040, end_radius_m: 0.029, to_m: [0.25, 0, 0]}
-    - {bone: hand_r, shape: ellipsoid, radii_m: [0.055, 0.042, 0.019], offset_m: [0.05, 0, 0]}      # palm
-    - {bone: hand_r, shape: capsule, radius_m: 0.011, offset_m: [0.025, 0.03, 0], to_m: [0.075, 0.052, 0]}  # thumb
-    - {bone: fingers_r, shape: capsule, radius_m: 0.0085, offset_m: [0.0, -0.028, 0], to_m: [0.055, -0.028, 0]}
-    - {bone: fingers_r, shape: capsule, radius_m: 0.0090, offset_m: [0.0, -0.0095, 0], to_m: [0.068, -0.0095, 0]}
-    - {bone: fingers_r, shape: capsule, radius_m: 0.0090, offset_m: [0.0, 0.0095, 0], to_m: [0.072, 0.0095, 0]}
-    - {bone: fingers_r, shape: capsule, radius_m: 0.0085, offset_m: [0.0, 0.028, 0], to_m: [0.064, 0.028, 0]}
+    # The face: configs/rigs/head.yaml's, 1.6 times larger (the hero's jaw, eyes and brows sit where the head
+    # rig's do, scaled so), with the hero's moving lids in place of the head's fixed ones.
+    - {bone: head, shape: ellipsoid, radii_m: [0.091, 0.090, 0.086], offset_m: [0.144, -0.010, 0], blend_m: 0.018}   # cranium
+    - {bone: head, shape: ellipsoid, radii_m: [0.048, 0.061, 0.077], offset_m: [0.072, 0.026, 0], blend_m: 0.018}    # cheeks, upper lip
+    - {bone: head, shape: cone, radius_m: 0.0096, end_radius_m: 0.016, offset_m: [0.106, 0.083, 0], to_m: [0.085, 0.106, 0], blend_m: 0.008}  # nose
+    - {bone: head, shape: ellipsoid, radii_m: [0.032, 0.018, 0.011], offset_m: [0.128, -0.016, 0.082], blend_m: 0.008}  # ears
+    - {bone: head, shape: ellipsoid, radii_m: [0.032, 0.018, 0.011], offset_m: [0.128, -0.016, -0.082], blend_m: 0.008}
+    - {bone: jaw, shape: ellipsoid, radii_m: [0.038, 0.026, 0.064], offset_m: [0.0, 0.019, 0], blend_m: 0.018}      # jaw
+    - {bone: jaw, shape: ellipsoid, radii_m: [0.016, 0.016, 0.026], offset_m: [0.032, 0.029, 0], blend_m: 0.010}    # chin
+    - {bone: head, shape: ellipsoid, radii_m: [0.0064, 0.038, 0.035], offset_m: [0.032, 0.102, 0], carve: true, blend_m: 0.004}  # mouth: cuts lips and jaw
+    - {bone: head, shape: sphere, radius_m: 0.030, offset_m: [0.112, 0.077, 0.037], carve: true, blend_m: 0.005}   # eye sockets
+    - {bone: head, shape: sphere, radius_m: 0.030, offset_m: [0.112, 0.077, -0.037], carve: true, blend_m: 0.005}
+    - {bone: gaze, shape: sphere, radius_m: 0.025, offset_m: [-0.003, 0, 0.037], blend_m: 0.004}                  # eyeballs
+    - {bone: gaze, shape: sphere, radius_m: 0.025, offset_m: [-0.003, 0, -0.037], blend_m: 0.004}
+    - {bone: gaze, shape: sphere, radius_m: 0.0096, offset_m: [0.018, 0, 0.037], blend_m: 0.004}                  # corneas: show the gaze
+    - {bone: gaze, shape: sphere, radius_m: 0.0096, offset_m: [0.018, 0, -0.037], blend_m: 0.004}
+    - {bone: lids, shape: ellipsoid, radii_m: [0.0264, 0.0144, 0.028], offset_m: [-0.0064, -0.0176, 0.037], blend_m: 0.004}   # upper lids
+    - {bone: lids, shape: ellipsoid, radii_m: [0.0264, 0.0144, 0.028], offset_m: [-0.0064, -0.0176, -0.037], blend_m: 0.004}
+    - {bone: brow_l, shape: capsule, radius_m: 0.0065, offset_m: [-0.016, 0.0, -0.011], to_m: [0.021, -0.0064, -0.011], blend_m: 0.008}
+    - {bone: brow_r, shape: capsule, radius_m: 0.0065, offset_m: [-0.016, 0.0, 0.011], to_m: [0.021, -0.0064, 0.011], blend_m: 0.008}
+    - {bone: clavicle_l, shape: capsule, radius_m: 0.052, offset_m: [0.02, 0, 0], to_m: [0.15, 0, 0], blend_m: 0.012}   # shoulder
+    - {bone: upper_arm_l, shape: cone, radius_m: 0.048, end_radius_m: 0.038, to_m: [0.28, 0, 0], blend_m: 0.012}
+    - {bone: forearm_l, shape: cone, radius_m: 0.040, end_radius_m: 0.029, to_m: [0.25, 0, 0], blend_m: 0.012}
+    - {bone: hand_l, shape: ellipsoid, radii_m: [0.062, 0.050, 0.025], offset_m: [0.055, 0, 0], blend_m: 0.012}      # palm
+    - {bone: hand_l, shape: capsule, radius_m: 0.014, offset_m: [0.03, 0.035, 0], to_m: [0.085, 0.068, 0], blend_m: 0.006}  # thumb
+    - {bone: fingers_l, shape: capsule, radius_m: 0.0115, offset_m: [-0.005, -0.036, 0], to_m: [0.06, -0.036, 0], blend_m: 0.006}
+    - {bone: fingers_l, shape: capsule, radius_m: 0.0115, offset_m: [-0.005, -0.012, 0], to_m: [0.074, -0.012, 0], blend_m: 0.006}
+    - {bone: fingers_l, shape: capsule, radius_m: 0.0115, offset_m: [-0.005, 0.012, 0], to_m: [0.078, 0.012, 0], blend_m: 0.006}
+    - {bone: fingers_l, shape: capsule, radius_m: 0.0115, offset_m: [-0.005, 0.036, 0], to_m: [0.068, 0.036, 0], blend_m: 0.006}
+    - {bone: clavicle_r, shape: capsule, radius_m: 0.052, offset_m: [0.02, 0, 0], to_m: [0.15, 0, 0], blend_m: 0.012}   # shoulder
+    - {bone: upper_arm_r, shape: cone, radius_m: 0.048, end_radius_m: 0.038, to_m: [0.28, 0, 0], blend_m: 0.012}
+    - {bone: forearm_r, shape: cone, radius_m: 0.040, end_radius_m: 0.029, to_m: [0.25, 0, 0], blend_m: 0.012}
+    - {bone: hand_r, shape: ellipsoid, radii_m: [0.062, 0.050, 0.025], offset_m: [0.055, 0, 0], blend_m: 0.012}      # palm
+    - {bone: hand_r, shape: capsule, radius_m: 0.014, offset_m: [0.03, 0.035, 0], to_m: [0.085, 0.068, 0], blend_m: 0.006}  # thumb
+    - {bone: fingers_r, shape: capsule, radius_m: 0.0115, offset_m: [-0.005, -0.036, 0], to_m: [0.06, -0.036, 0], blend_m: 0.006}
+    - {bone: fingers_r, shape: capsule, radius_m: 0.0115, offset_m: [-0.005, -0.012, 0], to_m: [0.074, -0.012, 0], blend_m: 0.006}
+    - {bone: fingers_r, shape: capsule, radius_m: 0.0115, offset_m: [-0.005, 0.012, 0], to_m: [0.078, 0.012, 0], blend_m: 0.006}
+    - {bone: fingers_r, shape: capsule, radius_m: 0.0115, offset_m: [-0.005, 0.036, 0], to_m: [0.068, 0.036, 0], blend_m: 0.006}

@@ -95,7 +95,7 @@ def cmd_check(args) -> int:
         _console().print(show_report(show, audio))
         _dmx_report(show)
         status = EXIT_OK
-        if strain_limit is not None:
+        if args.strain:
             from controller.cli.strain import run_strain_check
 
             status = run_strain_check(show, strain_limit, args.skinning, _console())
@@ -108,7 +108,7 @@ def cmd_check(args) -> int:
                            "on it"])
     if args.rig is not None:
         raise ConfigError([f"--rig: the rig to check a show against; {path.name} is a rig, not a show"])
-    if strain_limit is not None:
+    if args.strain:
         raise ConfigError([f"--strain: skins the shell through a show; {path.name} is a rig, not a show: give a "
                            "show that plays on it"])
     rig = load_rig(path)
@@ -210,7 +210,8 @@ def add_check_parser(sub) -> None:
                        help="also skin the shell through the show and report per bone region the worst stretch and "
                             "compression and when; exit 1 when one goes past --max-stretch (or below its inverse)")
     check.add_argument("--max-stretch", type=float, default=None, metavar="RATIO",
-                       help="with --strain: the largest allowed stretch ratio, > 1 (default 1.3); compression "
+                       help="with --strain: the largest allowed stretch ratio, > 1 (default: the rig's "
+                            "shell.max_stretch, 1.3 unless set); compression "
                             "below 1 / RATIO fails too")
     check.add_argument("--skinning", choices=("dqs", "lbs"), default="dqs",
                        help="with --strain: the skinning the shell is deformed by (default dqs)")

@@ -4,7 +4,8 @@
 2. check the wave show and preflight it on the simulated puppet, with a plot;
 3. play it on the simulated puppet (MuJoCo), logging every tick;
 4. preview the arm's skinned shell through the show: a contact sheet;
-5. DQS beside LBS on the twist show, at its largest wrist twist (the candy wrapper against DQS);
+5. DQS beside LBS on the twist show, at its largest wrist twist (the candy wrapper against DQS), and where LBS
+   stretches (red) and compresses (blue) the skin there (``strain.png``);
 6. show-bible stills of arm3, the head and the hero (small PNGs, also into ``docs/`` for the README);
 7. export the show as a skinned, animated glTF (opens in Blender or any glTF viewer).
 Outputs go to ``out/``. It ends with the command for the live desk, which needs a browser.
@@ -73,6 +74,8 @@ def main() -> int:
         ("preview", wave, "--sheet", "6", "--size", "320x240", "--out", str(OUT / "wave-sheet.png")),
         ("preview", str(twist), "--at", f"{peak:g}", "--compare", "lbs", "--size", COMPARE_SIZE,
          "--out", str(OUT / "twist-dqs-lbs.png")),
+        ("preview", str(twist), "--at", f"{peak:g}", "--method", "lbs", "--strain", "--size", STILL_SIZE,
+         "--out", str(OUT / "strain.png")),
         *(("preview", str(shows / show), "--at", f"{t:g}", "--size", STILL_SIZE, "--out", str(OUT / png))
           for png, show, t, _ in STILLS),
         ("preview", wave, "--quiet", "--out", str(OUT / "wave.glb")),
@@ -80,12 +83,13 @@ def main() -> int:
     for step in steps:
         if status := _run(*step):
             return status
-    pictures = ["twist-dqs-lbs.png", *(png for png, *_ in STILLS)]
+    pictures = ["twist-dqs-lbs.png", "strain.png", *(png for png, *_ in STILLS)]
     for name in pictures:
         _to_docs(name)
     written = ", ".join(f"out/{name}" for name in ("preflight-wave.png", "wave-sim.csv", "wave-sheet.png",
                                                       *pictures, "wave.glb"))
     print(f"\nthe wrist twists most at t = {peak:g} s: out/twist-dqs-lbs.png shows LBS pinching, DQS not")
+    print("out/strain.png: where LBS compresses (blue) and stretches (red) the skin there")
     print(f"copied {', '.join(pictures)} into docs/ for the README")
     print(f"\nwrote {written}")
     print("\nnext, the live desk in your browser (the simulated puppet, its poses and teach mode):\n"

@@ -1,4 +1,4 @@
-"""`puppetrig preview SHOW` (pictures and exports of the skinned shell) and `puppetrig weights RIG`.
+"""`puppetrig preview SHOW`: pictures and exports of the skinned shell (`weights RIG`: controller/cli/weights.py).
 
 The output's suffix picks what `preview` writes:
   .png   one frame (at --at T, default the middle of the show), or a contact sheet: --sheet N frames
@@ -9,10 +9,11 @@ The output's suffix picks what `preview` writes:
          Every frame of a .png, .gif, .mp4 and of a sheet carries its show time ("t = 3.10 s", bottom
          left). --curves adds under each .png / .gif / .mp4 frame a strip of the moving joints' curves
          (degrees against show time, on one axis) with a playhead at the frame's time.
-         One camera for the whole run (PNG, sheet, GIF, MP4 alike): --camera three-quarter (front
-         right, slightly above; or front, side, top) framing the shell over the whole show at ~70 %
-         of the height; --fov DEG, --distance M override it. A studio: key, fill and rim light, the
-         key's soft shadow on the floor (--no-shadows: none), a grey gradient backdrop.
+         One camera for the whole run: --camera three-quarter (front right, slightly above; or front,
+         side, top) framing at ~70 % of the height a still's own pose, a sheet's, GIF's or MP4's whole
+         show (--frame pose|show picks; --focus head frames that bone's skin); --fov DEG, --distance M.
+         A studio: key, fill and rim light, the key's soft shadow on the floor (--no-shadows: none), a
+         grey gradient backdrop.
          --compare lbs without --at renders the moment the two methods differ most (and says when).
   .npz   no rendering: vertices (F, V, 3) float32, the deformed shell; times (F,) s; faces (n, 3)
          int32; angles (F, J) rad; joint_names; method (and with --compare: compare_vertices,
@@ -28,21 +29,22 @@ from __future__ import annotations
 
 import math
 import re
-import sys
 import time
 from pathlib import Path
 
 from controller.cli.preview_frames import frame_times
 
 METHODS = ("dqs", "lbs", "nearest")  # skin_preview.skinning.METHODS, without importing it here
-WEIGHT_METHODS = ("nearest", "blend", "from-file")
+WEIGHT_METHODS = ("nearest", "blend", "from-file", "parts", "heat")  # skin_preview.shell.WEIGHT_METHODS
 SUFFIXES = (".png", ".gif", ".mp4", ".npz", ".glb", ".gltf")
 GLTF_SUFFIXES = (".glb", ".gltf")
 DEFAULT_FPS = 20.0
 DEFAULT_SIZE = "640x480"
 CAMERAS = ("three-quarter", "front", "side", "top")  # skin_preview.camera.CAMERA_PRESETS, default first
 RENDER_FLAGS = (("--camera", "camera", CAMERAS[0]), ("--fov", "fov", None), ("--distance", "distance", None),
-                ("--no-shadows", "no_shadows", False), ("--report-on-image", "report_on_image", False))
+                ("--no-shadows", "no_shadows", False), ("--report-on-image", "report_on_image", False),
+                ("--frame", "frame", None), ("--focus", "focus", None),
+                ("--strain", "strain", False), ("--max-stretch", "max_stretch", None))
 #: Frames a show may be cut into: 10 minutes at 60 fps. More is a typo in --fps.
 MAX_FRAMES = 36000
 
@@ -88,7 +90,18 @@ def add_preview_parser(sub) -> None:
     preview.add_argument("--distance", type=float, metavar="M",
                          help="camera distance from the show's centre, m (default: the puppet fills ~70 %% of the "
                               "height)")
+    preview.add_argument("--frame", choices=("pose", "show"),
+                         help="what the camera frames: pose (the pictures' own poses; default for one picture) or "
+                              "show (the whole show; default for sheets, .gif, .mp4)")
+    preview.add_argument("--focus", metavar="BONE[,BONE]",
+                         help="frame only the skin of these bones and their descendants (e.g. --focus head)")
     preview.add_argument("--no-shadows", action="store_true", help="no shadow on the floor (frames ~10-25 %% faster)")
+    preview.add_argument("--strain", action="store_true",
+                         help="colour the shell by its largest stretch (red) and compression (blue) relative to rest, "
+                              "per triangle, saturated at the rig's shell.max_stretch (or --max-stretch)")
+    preview.add_argument("--max-stretch", type=float, metavar="RATIO",
+                         help="with --strain: the stretch ratio painted full red (1 / RATIO full blue); default: the "
+                              "rig's shell.max_stretch, 1.3 unless set")
     preview.add_argument("--report", action="store_true",
                          help="print per joint the shell's volume change, collapse and bulge under --method and "
                               "LBS (or --compare) over the show")
@@ -97,21 +110,6 @@ def add_preview_parser(sub) -> None:
     preview.add_argument("--quiet", action="store_true", help="no progress bar")
     preview.add_argument("--out", required=True, metavar="FILE", help="output: .png, .gif, .mp4, .npz, .glb or .gltf")
     preview.set_defaults(func=cmd_preview)
-
-
-def add_weights_parser(sub) -> None:
-    weights = sub.add_parser(
-        "weights", help="compute a rig's skin weights and save them (.npz)",
-        description="Compute skin weights of the rig's shell from its rest pose and save them, keyed by bone "
-                    "name. By default they go where `shell: {weights: from-file}` reads them: "
-                    "<mesh stem>.weights.npz beside the shell mesh, or <rig stem>.weights.npz beside the rig "
-                    "file for a generated tube.")
-    weights.add_argument("rig", help="the rig YAML file")
-    weights.add_argument("--method", choices=("nearest", "blend"), default=None,
-                         help="nearest: each vertex on its nearest bone; blend: smooth over the 4 nearest "
-                              "(default: the rig's shell.weights, or blend)")
-    weights.add_argument("--out", metavar="FILE.npz", help="where to write (default: where from-file reads)")
-    weights.set_defaults(func=cmd_weights)
 
 
 def _raw_formatter():
@@ -279,6 +277,10 @@ def cmd_preview(args) -> int:
     times = _times(args, show, suffix)
     sound = _soundtrack(show, suffix, len(times), args.fps)  # a bad sound file stops here, before any rendering
     rig = show.rig
+    if args.strain:  # the colours saturate at the rig's own limit, the one `check SHOW --strain` fails past
+        from controller.cli.strain import rig_limit
+
+        args.strain_limit = rig_limit(rig, args.max_stretch)
     shell = shell_for(rig, args.weights)
     angles = show.sample(times)
     methods = [args.method] + ([args.compare] if args.compare else [])
@@ -322,6 +324,11 @@ def _check_render_flags(args, suffix: str) -> None:
             if getattr(args, attr) != default:
                 raise ConfigError([f"{flag}: a rendering option, for a .png, .gif or .mp4; a {suffix} holds no "
                                    f"picture"])
+    if args.max_stretch is not None and not args.strain:
+        raise ConfigError([f"--max-stretch: the saturation of --strain's colours; add --strain (--strain --max-stretch "
+                           f"{args.max_stretch:g})"])
+    if args.max_stretch is not None and not (math.isfinite(args.max_stretch) and args.max_stretch > 1.0):
+        raise ConfigError([f"--max-stretch: expected a stretch ratio > 1 (e.g. 1.3), got {args.max_stretch:g}"])
     if args.fov is not None and not (math.isfinite(args.fov) and 5.0 <= args.fov <= 120.0):
         raise ConfigError([f"--fov: {args.fov:g} must be degrees in 5 .. 120"])
     if args.distance is not None and not (math.isfinite(args.distance) and args.distance > 0.0):
@@ -412,42 +419,3 @@ def _soundtrack(show, suffix: str, n_frames: int, fps: float):
     track = load_soundtrack(show)
     track.start_at(0.0, 0.0)  # device frame 0 plays show time 0, the first video frame
     return track.render(0, round(n_frames / fps * track.rate)), track.rate
-
-
-# --------------------------------------------------------------------------- weights
-
-
-def cmd_weights(args) -> int:
-    import numpy as np
-    from rich.console import Console
-    from rich.table import Table
-
-    from kinematics import load_rig
-    from skin_preview.shell import shell_for, weights_path
-    from skin_preview.weights import save_weights
-
-    if args.out:  # before the rig is read: a bad path is told at once
-        _check_out(Path(args.out), allowed=(".npz",), inputs=[args.rig])
-    rig = load_rig(args.rig)
-    method = args.method
-    if method is None:
-        method = rig.shell.weights if rig.shell is not None and rig.shell.weights != "from-file" else "blend"
-    out = Path(args.out) if args.out else weights_path(rig)
-    _check_out(out, allowed=(".npz",))
-    shell = shell_for(rig, method)
-    idx, w = shell.bone_indices, shell.bone_weights
-    save_weights(out, idx, w, rig.bone_names)
-
-    V, K = idx.shape
-    heaviest = idx[np.arange(V), np.argmax(w, axis=1)] if V else np.zeros(0, dtype=int)
-    per_bone = np.bincount(idx.ravel(), weights=w.ravel(), minlength=rig.n_bones)
-    table = Table(title=f"{rig.name}: {method} weights of {V} shell vertices, {K} influences each",
-                  title_justify="left")
-    for col in ("index", "bone", "vertices (heaviest)", "weight share"):
-        table.add_column(col, justify="left" if col == "bone" else "right")
-    counts = np.bincount(heaviest, minlength=rig.n_bones)
-    for b, name in enumerate(rig.bone_names):
-        table.add_row(str(b), name, str(int(counts[b])), f"{100 * per_bone[b] / max(V, 1):.1f} %")
-    Console(width=None if sys.stdout.isatty() else 140, highlight=False).print(table)
-    print(f"wrote {out}: {V} vertices x {K} influences over {rig.n_bones} bones ({method} weights)")
-    return 0

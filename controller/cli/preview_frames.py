@@ -1,8 +1,8 @@
 """The rendering half of `puppetrig preview`: one camera for the run, the frames, their labels and files.
 
-`controller.cli.preview` reads the options and the show; this module frames the whole show once
-(:func:`skin_preview.camera.framing_points` over the show sampled at --fps, so a PNG at one moment
-is framed as the GIF of the whole show is), renders, labels each frame with its time (and, asked, the
+`controller.cli.preview` reads the options and the show; this module frames the run once
+(:func:`camera_points`: a still its own pose, a sheet, GIF or MP4 the whole show sampled at --fps; --frame
+picks, --focus narrows to some bones' skin; the floor always sits under the whole show), renders, labels each frame with its time (and, asked, the
 --report figures), and writes the PNG, contact sheet, GIF or MP4.
 """
 
@@ -27,17 +27,35 @@ def render_options(args, width: int, height: int):
     from skin_preview.render import RenderOptions, View
 
     view = View(args.camera, fovy_deg=args.fov, distance_m=args.distance)
-    return RenderOptions(width=width, height=height, skeleton=args.skeleton, view=view, shadows=not args.no_shadows)
+    return RenderOptions(width=width, height=height, skeleton=args.skeleton, view=view, shadows=not args.no_shadows,
+                         strain=getattr(args, "strain_limit", None))
 
 
-def show_frame(show, shell, methods, fps: float):
-    """Points ``(N, 3)`` the run's one camera frames: the shell under every method over the whole show."""
+def camera_points(args, show, shell, methods, angles):
+    """``(floor, aim)``: the points ``(N, 3)`` the floor and lights sit round (the shell under every method over the
+    whole show, so the floor never moves between pictures of one show) and those the camera frames, None for the
+    same. ``--frame pose`` (the default for one picture) aims at the run's own poses ``angles (T, J)``, ``show``
+    (the default for sheets, GIF and MP4) at the whole show; ``--focus BONE,...`` at the vertices those bones
+    (and their descendants) carry."""
     import numpy as np
 
-    from skin_preview.camera import framing_points
+    from kinematics import ConfigError
+    from skin_preview.camera import focus_vertices, framing_points
 
-    angles = show.sample(frame_times(show.duration, fps))
-    return np.concatenate([framing_points(show.rig, shell, angles, m) for m in methods])
+    show_angles = show.sample(frame_times(show.duration, args.fps))
+    floor = np.concatenate([framing_points(show.rig, shell, show_angles, m) for m in methods])
+    focus = getattr(args, "focus", None)
+    chosen = None
+    if focus is not None:
+        try:
+            chosen = focus_vertices(show.rig, shell, [n.strip() for n in focus.split(",") if n.strip()])
+        except ValueError as exc:
+            raise ConfigError([f"--focus: {exc}"]) from None
+    mode = getattr(args, "frame", None) or ("pose" if len(angles) == 1 else "show")
+    if mode == "show" and chosen is None:
+        return floor, None
+    aimed = angles if mode == "pose" else show_angles
+    return floor, np.concatenate([framing_points(show.rig, shell, aimed, m, chosen) for m in methods])
 
 
 def render(args, out, suffix, show, shell, times, angles, methods, width, height, sound=None, report=None,
@@ -48,18 +66,19 @@ def render(args, out, suffix, show, shell, times, angles, methods, width, height
     from skin_preview.images import contact_sheet, text_block, write_frames, write_png
     from skin_preview.render import import_mujoco, render_frames
 
+    floor, aim = camera_points(args, show, shell, methods, angles)  # a bad --focus stops here, nothing written
     import_mujoco()  # before the output's temporary file exists: a signal then stops a plain Python loop
     options = render_options(args, width, height)
     progress = _Progress(len(times), out.name, disable=args.quiet or len(times) < 2)
-    frames = render_frames(show.rig, shell, angles, methods, options, frame=show_frame(show, shell, methods, args.fps),
-                           on_frame=progress.advance)
+    frames = render_frames(show.rig, shell, angles, methods, options, frame=floor, aim=aim, on_frame=progress.advance)
     try:
         with progress:
             if suffix == ".png" and sheet:
-                sheet = contact_sheet(list(frames), times)  # the sheet labels each tile with its time
+                sheet = _legend(contact_sheet(list(frames), times), args)  # each tile labelled with its time
                 write_png(out, text_block(sheet, report, where="top-right") if report else sheet)
                 return len(times)
-            timed = _timed(frames, times, show, width * len(methods), height, args.curves, report)
+            timed = _timed((_legend(f, args) for f in frames), times, show, width * len(methods), height, args.curves,
+                           report)
             if suffix == ".png":
                 write_png(out, next(timed))
                 return 1
@@ -68,6 +87,17 @@ def render(args, out, suffix, show, shell, times, angles, methods, width, height
         raise ConfigError([f"preview: {exc}; or write the deformed shell with --out FILE.npz"]) from None
     finally:
         frames.close()
+
+
+def _legend(image, args):
+    """With --strain: what the colours mean, one line at the bottom right."""
+    limit = getattr(args, "strain_limit", None)
+    if limit is None:
+        return image
+    from skin_preview.images import text_block
+    from skin_preview.strain_paint import legend_text
+
+    return text_block(image, [[legend_text(limit)]], where="bottom-right")
 
 
 def _timed(frames, times, show, width: int, height: int, curves: bool, report=None):

@@ -23,16 +23,17 @@ DEFAULT_MAX_STRETCH = 1.3
 
 
 def check_strain_arguments(args, path) -> float | None:
-    """The stretch limit for `--strain`, or None without it; a ConfigError for a stray or bad option."""
+    """The --max-stretch limit (None: the rig's), or None without `--strain`; a ConfigError for a stray or bad
+    option. Callers tell the two Nones apart by `args.strain`."""
     if not getattr(args, "strain", False):
         if getattr(args, "max_stretch", None) is not None:
             raise ConfigError([f"--max-stretch: the limit of --strain; add --strain (puppetrig check {path} "
                                f"--strain --max-stretch {args.max_stretch:g})"])
         return None
-    limit = DEFAULT_MAX_STRETCH if args.max_stretch is None else args.max_stretch
-    if not (np.isfinite(limit) and limit > 1.0):
+    limit = args.max_stretch  # None: the rig's shell.max_stretch, read in run_strain_check
+    if limit is not None and not (np.isfinite(limit) and limit > 1.0):
         raise ConfigError([f"--max-stretch: expected a stretch ratio > 1 (e.g. {DEFAULT_MAX_STRETCH}), got {limit:g}"])
-    return float(limit)
+    return None if limit is None else float(limit)
 
 
 def show_times(duration: float) -> np.ndarray:
@@ -57,14 +58,23 @@ def strain_table(rig_name: str, rows, limit: float, method: str):
     return table
 
 
-def run_strain_check(show, limit: float, method: str = "dqs", console=None) -> int:
-    """Print the strain table of a show's shell; 0 when every region is within the limit, 1 otherwise."""
+def rig_limit(rig, limit: float | None = None) -> float:
+    """`limit` (from --max-stretch), or the rig's `shell.max_stretch` (DEFAULT_MAX_STRETCH without a shell block)."""
+    if limit is not None:
+        return float(limit)
+    return float(rig.shell.max_stretch) if rig.shell is not None else DEFAULT_MAX_STRETCH
+
+
+def run_strain_check(show, limit: float | None = None, method: str = "dqs", console=None) -> int:
+    """Print the strain table of a show's shell; 0 when every region is within the limit (None: the rig's
+    shell.max_stretch), 1 otherwise."""
     from rich.console import Console
 
     from skin_preview.shell import shell_for
     from skin_preview.strain import strain_by_bone
 
     rig = show.rig
+    limit = rig_limit(rig, limit)
     shell = shell_for(rig)
     times = show_times(show.duration)
     rows = strain_by_bone(rig, shell, times, show.sample(times), method=method)

@@ -87,7 +87,33 @@ def _strain(rig, shell) -> list[tuple[str, str]]:
     ]
 
 
+def _head_cages() -> list[tuple[str, str]]:
+    """The head's two lip cages (head.yaml `cages:`): set up once per shell, then each frame."""
+    from skin_preview.cage_part import apply_cages, cage_parts
+    from skin_preview.skinning import skin
+    from skin_preview.strain_paint import StrainPaint
+
+    rig = load_rig(CONFIGS / "rigs" / "head.yaml")
+    shell = shell_for(rig)
+    v, idx, w = shell.vertices, shell.bone_indices, shell.bone_weights
+    t_setup = median_seconds(lambda: cage_parts(rig, v, idx, w), repeat=3, warmup=1)
+    angles = np.zeros(rig.n_joints)
+    angles[rig.joint_index("jaw")] = np.radians(30)
+    rest, posed = rig.rest(), rig.forward(angles)
+    skinned = skin(v, idx, w, rest, posed, "dqs")
+    t_frame = median_seconds(lambda: apply_cages(shell.cages, skinned, rest, posed), repeat=15, warmup=2)
+    paint = StrainPaint(v, shell.faces, 1.3)
+    t_paint = median_seconds(lambda: paint.texels(skinned), repeat=9, warmup=1)
+    carried = sum(len(c.carried) for c in shell.cages)
+    return [
+        (f"head lip cages at rest: mask + mean-value coordinates of {carried} of {len(v)} vertices (once per shell)",
+         fmt(t_setup)),
+        ("head lip cages, one frame (pose the cages, phi @ cage, blend)", fmt(t_frame)),
+        (f"preview --strain texture of one frame, head shell ({len(shell.faces)} triangles)", fmt(t_paint)),
+    ]
+
+
 def run() -> list[tuple[str, str]]:
     rig = load_rig(CONFIGS / "rigs" / "hero.yaml")
     shell = shell_for(rig, "nearest")
-    return _heat(rig, shell) + _cage() + _strain(rig, shell)
+    return _heat(rig, shell) + _cage() + _strain(rig, shell) + _head_cages()

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.cli.preview import add_preview_parser, add_weights_parser, frame_times
+from controller.cli.preview import add_preview_parser, frame_times
+from controller.cli.weights import add_weights_parser
 from kinematics import ConfigError, load_rig
 from skin_preview import load_weights
 from skin_preview.shell import shell_for

@@ -129,8 +129,10 @@ def test_png_is_written_atomically(tmp_path):
 
 
 def test_shell_for_defaults_to_a_blended_tube(arm3):
+    from skin_preview.shell import RIG_TUBE
+
     rig, shell = arm3
-    v, f, _ = tube(rig)
+    v, f, _ = tube(rig, **RIG_TUBE)  # the rig file's tube: its rings and segments (radii aside)
     assert shell.vertices.shape == v.shape and np.array_equal(shell.faces, f)
     assert shell.bone_indices.shape == shell.bone_weights.shape == (len(v), 4)
     assert np.allclose(shell.bone_weights.sum(axis=1), 1.0)

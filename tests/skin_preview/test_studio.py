@@ -135,14 +135,17 @@ def test_presets_give_different_pictures(gl, arm3):
         assert foam(views[a]).mean() > 0.01, a  # each one shows the puppet
 
 
-def test_shading_is_smooth_across_the_tube_not_faceted(gl, arm3):
+def test_shading_is_smooth_across_the_tube_not_faceted(gl, arm3, monkeypatch):
     """The shared-vertex shell shades smoothly; the same shell with every face's corners split (so each face
     has its own flat normal) shows steps. Measured as the 95th percentile brightness jump between neighbouring foam
-    pixels across the upright arm."""
+    pixels across the upright arm, on a coarse tube (16 x 8: the rig file's finer one has facets too small to step)."""
+    import skin_preview.shell as shells
     from skin_preview.render import RenderOptions, ShellRenderer
     from skin_preview.shell import ShellMesh
 
-    rig, shell = arm3
+    monkeypatch.setattr(shells, "RIG_TUBE", dict(ring_segments=16, rings_per_bone=8))
+    rig = arm3[0]
+    shell = shell_for(rig)
     split = ShellMesh(vertices=shell.vertices[shell.faces].reshape(-1, 3),
                       faces=np.arange(3 * len(shell.faces)).reshape(-1, 3),
                       normals=shell.normals[shell.faces].reshape(-1, 3),
