@@ -6,7 +6,8 @@
 4. preview the arm's skinned shell through the show: a contact sheet;
 5. DQS beside LBS on the twist show, at its largest wrist twist (the candy wrapper against DQS), and where LBS
    stretches (red) and compresses (blue) the skin there (``strain.png``);
-6. show-bible stills of arm3, the head and the hero (small PNGs, also into ``docs/`` for the README);
+6. show-bible stills of arm3, the head and the hero, and the hero's first blink frame by frame (small PNGs,
+   also into ``docs/`` for the README);
 7. export the show as a skinned, animated glTF (opens in Blender or any glTF viewer).
 Outputs go to ``out/``. It ends with the command for the live desk, which needs a browser.
 """
@@ -36,6 +37,7 @@ STILLS = (
     ("hero.png", "bow.yaml", 2.6, "the hero presenting its right hand"),
 )
 STILL_SIZE = "480x360"
+BLINK_TIMES = "4.2,4.27,4.34,4.45"  # performance.yaml's first blink: open, closing, shut (4.34 s), open again
 COMPARE_SIZE = "400x300"  # per panel: the DQS | LBS picture is two panels wide
 
 
@@ -78,12 +80,15 @@ def main() -> int:
          "--out", str(OUT / "strain.png")),
         *(("preview", str(shows / show), "--at", f"{t:g}", "--size", STILL_SIZE, "--out", str(OUT / png))
           for png, show, t, _ in STILLS),
+        # the first blink of the hero's 20 s performance, frame by frame, framed on its face
+        ("preview", str(shows / "performance.yaml"), "--sheet-times", BLINK_TIMES, "--focus", "head",
+         "--camera", "front", "--size", "240x180", "--out", str(OUT / "blink.png")),
         ("preview", wave, "--quiet", "--out", str(OUT / "wave.glb")),
     ]
     for step in steps:
         if status := _run(*step):
             return status
-    pictures = ["twist-dqs-lbs.png", "strain.png", *(png for png, *_ in STILLS)]
+    pictures = ["twist-dqs-lbs.png", "strain.png", *(png for png, *_ in STILLS), "blink.png"]
     for name in pictures:
         _to_docs(name)
     written = ", ".join(f"out/{name}" for name in ("preflight-wave.png", "wave-sim.csv", "wave-sheet.png",
