@@ -1,6 +1,6 @@
 # head: an expressive animatronic head on Robotis XL330s (5 V, light, quick).
 # Neck pan and tilt (two servos, a 2-DOF neck as two bones, one of length 0), a jaw, an eye
-# mechanism with one pan and one tilt servo linked to both eyes, and two brows.
+# mechanism with one pan and one tilt servo linked to both eyes, two brows and an upper lip.
 # Face parts branch off the head bone with `attach` (a point in the head's frame).
 #
 # Head frame at rest: tangent (x) up the head, normal (y) forward out of the face,
@@ -93,6 +93,18 @@ bones:
       max_speed_dps: 300
       max_accel_dps2: 6000
       servo: {id: 7, model: XL330-M077, zero_ticks: 2048}
+  - name: upper_lip        # last, so the other joints keep their indices; it carries only the upper lip's cage
+    parent: head
+    attach: [0.028, 0.05, 0]  # behind the upper lip, under the nose
+    rest_deg: {binormal: 90}  # points forward like the jaw; its normal points down
+    length: 0.02
+    joint:
+      name: lip
+      axis: [0, 0, -1]     # minus the jaw's hinge axis: positive curls the upper lip up (a sneer)
+      range_deg: [-10, 25]
+      max_speed_dps: 300
+      max_accel_dps2: 6000
+      servo: {id: 8, model: XL330-M077, zero_ticks: 2048}
 # The shell is sculpted from primitives on the bones (skin_preview/sculpt.py): each part sits in its
 # bone's frame (x along the bone, y its normal, z its binormal), metres; parts closer than blend_m melt
 # together; `carve` cuts the mouth. The weights are each part's share of the surface, so the jaw's parts
@@ -140,7 +152,8 @@ cages:
   upper_lip:
     mesh: head_upper_lip_cage.obj
     falloff_m: 0.003
-    default: {bone: head}         # under the nose and the middle of the upper lip stay with the head
+    default: {bone: head}         # the ring under the nose stays with the head
     vertices:
-      0,3: {bones: {head: 0.5, jaw: 0.5}}    # the corners, as the lower cage's
-      2,5: {bones: {head: 0.5, jaw: 0.5}}
+      1,4: {bone: upper_lip}                 # the upper lip's middle, along the mouth, rides on the lip servo
+      0,3: {bones: {head: 0.4, jaw: 0.4, upper_lip: 0.2}}  # the corners: mostly as the lower cage's, a little lip
+      2,5: {bones: {head: 0.4, jaw: 0.4, upper_lip: 0.2}}

@@ -117,7 +117,7 @@ def test_every_cue_problem_at_once(tmp_path):
                  {"t": 5, "move": "wink", "mirror": {"brow_l": "-brow_rr"}}]}, rig=str(tmp_path / "rig.yaml"))
     assert problems(path) == [
         "show.yaml: moves.wink.lidz: no joint named 'lidz' in rig head (joints: neck_pan, neck_tilt, jaw, eyes_pan, "
-        "eyes_tilt, brow_l, brow_right)",
+        "eyes_tilt, brow_l, brow_right, lip)",
         "show.yaml: cues[0].move: no move named 'nodd'; did you mean 'nod'?",
         "show.yaml: cues[1].mirror: brow_l has no partner 'brow_r' in rig head (`mirror: true` swaps `_l` and `_r` "
         "joints; give the pairs instead, e.g. mirror: {brow_l: other_joint})",

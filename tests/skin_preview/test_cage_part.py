@@ -24,6 +24,7 @@ from skin_preview.skinning import skin
 from skin_preview.strain import RestTriangles, principal_stretches
 
 from ..kinematics.rigs import CONFIGS
+from .test_cage import mean_vector_coordinates
 
 HEAD = CONFIGS / "rigs" / "head.yaml"
 EXPRESSIONS = CONFIGS / "shows" / "expressions.yaml"
@@ -114,6 +115,40 @@ def test_shell_inside_follows_the_cage_and_outside_the_skin(head):
     assert np.abs(out[carried] - skinned[carried]).max() > 1e-3  # and the cages do move what they carry
 
 
+def test_the_lip_servo_curls_the_upper_lip_alone(head):
+    """Turning the lip joint 20 deg: the upper cage's middle follows the lip bone rigidly and its corners a fifth
+    of the way; the shell inside goes where the paper's mean-value coordinates of that cage say; the lower lip,
+    the crown and everything outside the upper cage stay where they were."""
+    rig, shell = head
+    still, curl = np.zeros(rig.n_joints), np.zeros(rig.n_joints)
+    curl[rig.joint_index("lip")] = np.radians(20.0)
+    rest, posed = rig.rest(), rig.forward(curl)
+    upper = next(c for c in shell.cages if c.name == "upper_lip")
+    lip = rig.bone_index("upper_lip")
+    move = posed[lip] @ np.linalg.inv(rest[lip])
+    by_lip = upper.rest @ move[:3, :3].T + move[:3, 3]
+    moved = posed_cage(upper, rest, posed)
+    np.testing.assert_allclose(moved[[1, 4]], by_lip[[1, 4]], atol=1e-12)
+    np.testing.assert_allclose(moved[[0, 2, 3, 5]], 0.8 * upper.rest[[0, 2, 3, 5]] + 0.2 * by_lip[[0, 2, 3, 5]],
+                               atol=1e-12)  # the head and the jaw are still: only the lip's fifth moves them
+    np.testing.assert_allclose(moved[6:], upper.rest[6:], atol=1e-12)  # under the nose: with the head
+    assert moved[4, 2] - upper.rest[4, 2] > 0.004  # the lip's front edge rises (z up), about 5 mm
+
+    before, after = deform(shell, rig, still), deform(shell, rig, curl)
+    full = upper.carried[upper.mask == 1.0]
+    sample = full[:: max(1, len(full) // 40)]
+    expected = np.array([mean_vector_coordinates(x, upper.rest, upper.faces) @ moved for x in shell.vertices[sample]])
+    np.testing.assert_allclose(after[sample], expected, atol=1e-9)
+    assert np.abs(after[full] - before[full]).max() > 0.002
+    in_upper = np.zeros(shell.n_vertices, bool)
+    in_upper[upper.carried] = True
+    np.testing.assert_array_equal(after[~in_upper], before[~in_upper])  # the lower lip, the crown, the rest
+    lower = next(c for c in shell.cages if c.name == "lower_lip")
+    assert not np.any(in_upper[lower.carried])
+    crown = np.isclose(shell.vertices[:, 2], shell.vertices[:, 2].max())
+    assert crown.any() and not np.any(in_upper[crown])
+
+
 def test_the_cages_spare_the_lips_the_seam(head):
     """Opening the jaw 30 deg: in front (the lips and chin, outside the mouth's slot) no triangle stretches or is
     compressed past 1.3x with the cages; with the parts' weights alone the seam between jaw and head tears."""
@@ -184,3 +219,21 @@ def test_a_rig_without_cages_builds_none():
     data = yaml.safe_load(HEAD.read_text())
     data.pop("cages")
     assert rig_from_dict(data, HEAD).cages == ()
+
+
+def test_check_lists_the_lip_servo(capsys):
+    from controller.cli import main
+
+    assert main(["check", str(HEAD)]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if "upper_lip" in line]
+    assert len(rows) == 1 and " lip " in rows[0] and "-10 .. 25" in rows[0] and " 8 " in rows[0], rows
+
+
+@pytest.mark.slow
+def test_expressions_with_the_sneer_pass_preflight(capsys):
+    from controller.cli import main
+
+    assert main(["check", str(EXPRESSIONS), "--sim"]) == 0
+    out = capsys.readouterr().out
+    assert "lip: 0 s: 0" in out and "22" in out.split("lip: 0 s: 0", 1)[1].splitlines()[0]
+    assert "PASSED" in out

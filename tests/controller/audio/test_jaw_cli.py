@@ -82,7 +82,7 @@ def test_help_prints_the_defaults(capsys):
     (["{tmp}", "--rig", "{head}", "--out", "{tmp}/o.yaml"], "AUDIO: {tmp}: is a folder, not a sound file"),
     (["{tmp}/text.wav", "--rig", "{head}", "--out", "{tmp}/o.yaml"], "AUDIO: {tmp}/text.wav: not a sound file"),
     (["{voice}", "--rig", "{head}", "--out", "{tmp}/o.txt"], "--out: {tmp}/o.txt: unknown suffix '.txt'"),
-    (["{voice}", "--rig", "{head}", "--out", "{tmp}/o.yaml", "--joint", "lip"], "--joint: 'lip': no such joint"),
+    (["{voice}", "--rig", "{head}", "--out", "{tmp}/o.yaml", "--joint", "tongue"], "--joint: 'tongue': no such joint"),
     (["{voice}", "--rig", "{head}", "--out", "{tmp}/o.yaml", "--open", "2"], "--open: 2.0 is not allowed"),
     (["{voice}", "--out", "{tmp}/o.yaml"], "--rig: missing"),
     (["{voice}", "--rig", "{tmp}/none.yaml", "--out", "{tmp}/o.yaml"], "--rig: {tmp}/none.yaml: no such file"),
