@@ -6,8 +6,8 @@
 4. preview the arm's skinned shell through the show: a contact sheet;
 5. DQS beside LBS on the twist show, at its largest wrist twist (the candy wrapper against DQS), and where LBS
    stretches (red) and compresses (blue) the skin there (``strain.png``);
-6. show-bible stills of arm3, the head and the hero, and the hero's first blink frame by frame (small PNGs,
-   also into ``docs/`` for the README);
+6. show-bible stills of arm3, the head and the hero, the head's sneer (the lip servo curling the upper lip in its
+   cage, painted by strain) and the hero's first blink frame by frame (small PNGs, also into ``docs/``);
 7. export the show as a skinned, animated glTF (opens in Blender or any glTF viewer).
 Outputs go to ``out/``. It ends with the command for the live desk, which needs a browser.
 """
@@ -80,6 +80,9 @@ def main() -> int:
          "--out", str(OUT / "strain.png")),
         *(("preview", str(shows / show), "--at", f"{t:g}", "--size", STILL_SIZE, "--out", str(OUT / png))
           for png, show, t, _ in STILLS),
+        # the head's sneer: the lip servo curls the upper lip inside its cage, painted by strain
+        ("preview", str(shows / "expressions.yaml"), "--at", "4.2", "--strain", "--camera", "front",
+         "--size", STILL_SIZE, "--out", str(OUT / "head-sneer.png")),
         # the first blink of the hero's 20 s performance, frame by frame, framed on its face
         ("preview", str(shows / "performance.yaml"), "--sheet-times", BLINK_TIMES, "--focus", "head",
          "--camera", "front", "--size", "240x180", "--out", str(OUT / "blink.png")),
@@ -88,7 +91,7 @@ def main() -> int:
     for step in steps:
         if status := _run(*step):
             return status
-    pictures = ["twist-dqs-lbs.png", "strain.png", *(png for png, *_ in STILLS), "blink.png"]
+    pictures = ["twist-dqs-lbs.png", "strain.png", *(png for png, *_ in STILLS), "head-sneer.png", "blink.png"]
     for name in pictures:
         _to_docs(name)
     written = ", ".join(f"out/{name}" for name in ("preflight-wave.png", "wave-sim.csv", "wave-sheet.png",
