@@ -26,10 +26,15 @@ only inside its box grown by :data:`REACH` blend radii, beyond which its share i
 
 scikit-image's ``measure.marching_cubes`` (Lewiner) meshes the field: closed wherever the field is
 positive at the grid's border, which the grown boxes guarantee; three Taubin passes (:func:`_taubin`) then
-soften its cell-sized terraces. Nothing is cached.
+soften its cell-sized terraces. A process keeps its last few sculpts (:data:`KEPT`), keyed by everything
+they are made from (the bones' names and rest frames, the parts, the blend and the cell), so a rig file
+edited between calls is meshed afresh and one loaded again in the same process (the desk, a test run) is not;
+each call gets its own copies.
 """
 
 from __future__ import annotations
+
+import collections
 
 import numpy as np
 
@@ -168,6 +173,11 @@ def _weights(vertices, placed, n_bones: int, width):
     return idx.astype(np.int64), weights
 
 
+#: Sculpts a process keeps (module docstring): a puppet or two of shells, at most a few MB each.
+KEPT = 4
+_kept: collections.OrderedDict = collections.OrderedDict()
+
+
 def sculpt(rig, parts, blend_m: float = 0.01, cell_m: float = 0.004):
     """The shell of ``parts`` on ``rig``'s rest pose, and its skin weights.
 
@@ -192,6 +202,16 @@ def sculpt(rig, parts, blend_m: float = 0.01, cell_m: float = 0.004):
     ValueError
         With no part to add, a non-positive blend or cell, or an unknown bone.
     """
+    key = (tuple(rig.bone_names), rig.rest().tobytes(), tuple(parts), float(blend_m), float(cell_m))
+    if key not in _kept:
+        _kept[key] = _mesh(rig, parts, blend_m, cell_m)
+        while len(_kept) > KEPT:
+            _kept.popitem(last=False)
+    _kept.move_to_end(key)
+    return tuple(a.copy() for a in _kept[key])
+
+
+def _mesh(rig, parts, blend_m: float, cell_m: float):
     from skimage.measure import marching_cubes  # heavy: only when a sculpt is meshed
 
     k, cell = float(blend_m), float(cell_m)

@@ -21,7 +21,8 @@ Where it comes from (:func:`shell_for`), after the rig file's ``shell:`` block:
   ``<rig stem>.weights.npz`` beside the rig file (``rigs/arm3.yaml`` -> ``rigs/arm3.weights.npz``).
   ``puppetrig weights RIG`` writes that file by default. Its vertex count must match the mesh's.
 
-Nothing is cached between calls: every call reads and computes afresh.
+Mesh files and weights files are read afresh on every call; a sculpt is kept by everything it is made from
+(:mod:`skin_preview.sculpt`), so an edited rig is meshed again.
 """
 
 from __future__ import annotations

@@ -28,3 +28,16 @@ def test_a_crisp_part_keeps_the_crease_a_soft_blend_fills():
     crisp, soft = waist(blend_m=0.001), waist()
     assert abs(crisp - sharp) < 0.002  # within a cell of the sharp crease
     assert soft > sharp + 0.005  # k = 2 cm fills the crease by more than 5 mm
+
+
+def test_a_sculpt_kept_in_the_process_is_keyed_by_what_it_is_made_of_and_handed_out_as_copies():
+    """The same rig and parts mesh once and come back equal but not shared; a part moved is meshed anew."""
+    rig = load_rig(ARM3)
+    parts = (ShellPart(bone="base", shape="sphere", radius_m=0.03),)
+    first = sculpt(rig, parts, blend_m=0.01, cell_m=0.004)
+    first[0][:] = 0.0  # a caller scribbling on its vertices ...
+    again = sculpt(rig, parts, blend_m=0.01, cell_m=0.004)
+    assert np.abs(again[0]).max() > 0.02  # ... does not reach the next caller
+    moved = sculpt(rig, (ShellPart(bone="base", shape="sphere", radius_m=0.03, offset_m=(0.01, 0.0, 0.0)),),
+                   blend_m=0.01, cell_m=0.004)
+    assert np.allclose(moved[0].mean(axis=0) - again[0].mean(axis=0), rig.rest()[0, :3, 0] * 0.01, atol=1e-3)
