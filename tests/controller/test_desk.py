@@ -310,7 +310,12 @@ def test_closing_the_last_page_holds_the_puppet(desk_on_mock):
 def test_the_desk_calibrates_a_reversed_offset_joint(tmp_path):
     """The desk's per-joint calibration finds a shoulder servo mounted reversed (-1) at tick 2400."""
     rig_path = tmp_path / "arm3.yaml"
-    shutil.copy(ARM3, rig_path)
+    # arm3 with a shoulder four times as quick: the dry run (a fifth of the joint's limits, rest -> min -> max ->
+    # rest) takes ~3 s of wall time instead of ~12; what is calibrated does not depend on the limits
+    text = ARM3.read_text().replace("max_speed_dps: 180\n      max_accel_dps2: 900",
+                                    "max_speed_dps: 720\n      max_accel_dps2: 3600", 1)
+    assert text != ARM3.read_text()
+    rig_path.write_text(text)
     rig = load_rig(rig_path)  # says direction +1, zero 2048: wrong for this shoulder
     true_ticks = lambda deg: 2400 - deg * 4096 / 360.0  # noqa: E731
     backend = MockBackend(rig, physics=False, positions_ticks={1: 2400, 2: 2048, 3: 2048})
@@ -352,7 +357,7 @@ def test_the_desk_calibrates_a_reversed_offset_joint(tmp_path):
     assert (servo.zero_ticks, servo.direction) == (2400, -1)
     lo, hi = np.degrees([calibrated.joints[0].lower, calibrated.joints[0].upper])
     assert -77.5 <= lo <= -76 and 91 <= hi <= 92.5
-    assert (tmp_path / "arm3.yaml.bak").read_text() == ARM3.read_text()
+    assert (tmp_path / "arm3.yaml.bak").read_text() == text
 
 
 def test_alarms_show_a_warm_servo_then_the_fault_and_stop_applies_on_stop(desk_on_mock):

@@ -18,7 +18,7 @@ from tests.controller.timecode.two_puppets import (
     stopped_after,
 )
 
-SHOW_S = 6.0
+SHOW_S = 4.0  # of the master; the 5-minute run is tests/benchmarks/soak_timecode.py
 FREEWHEEL_S = 1.0
 
 
