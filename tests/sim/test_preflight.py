@@ -56,8 +56,8 @@ def test_plot_is_written(tmp_path):
 
 def test_segment_distance_against_dense_sampling():
     rng = np.random.default_rng(4)
-    p1, q1, p2, q2 = rng.normal(size=(4, 200, 3))
-    q2[:20] = p2[:20]  # some point segments
+    p1, q1, p2, q2 = rng.normal(size=(4, 100, 3))  # 100 pairs: the brute force holds 100 x 401 x 401 distances
+    q2[:10] = p2[:10]  # some point segments
     got = segment_distance(p1, q1, p2, q2)
     s = np.linspace(0, 1, 401)
     a = p1[:, None] + (q1 - p1)[:, None] * s[None, :, None]
