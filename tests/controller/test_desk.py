@@ -4,7 +4,6 @@ the virtual Protocol 2.0 bus) behind it; and the desk's gate (token, Host, Origi
 from __future__ import annotations
 
 import math
-import shutil
 import threading
 import time
 import urllib.error
@@ -27,34 +26,6 @@ from sim.mock_backend import MockBackend
 from ..kinematics.rigs import CONFIGS
 
 ARM3 = CONFIGS / "rigs" / "arm3.yaml"
-CHROMIUM_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--no-first-run"]
-
-
-# --- the browser ---------------------------------------------------------------------------------
-def _find_chromium() -> tuple[str | None, str]:
-    """Path of a chromium on PATH, else (None, why). The suite installs nothing: `make browser` (which
-    `make test` runs first) installs Debian's chromium where it can."""
-    for name in ("chromium", "chromium-browser"):
-        path = shutil.which(name)
-        if path:
-            return path, ""
-    return None, "no chromium on PATH (`make browser` installs Debian's chromium as root, or install one yourself)"
-
-
-@pytest.fixture(scope="module")
-def browser():
-    path, why = _find_chromium()
-    if path is None:
-        pytest.skip(f"no browser for the desk's end-to-end tests: {why}")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=path, headless=True, args=CHROMIUM_FLAGS)
-        yield b
-        b.close()
-
-
 # --- a desk on the mock backend ------------------------------------------------------------------
 class RecordingMock(MockBackend):
     """Remembers every goal the host sent, to check the whole stream against the limits."""

@@ -17,7 +17,7 @@ from controller.safety import check_commands, limits_of
 from controller.show import load_show
 from kinematics import load_rig
 
-from .test_desk import ARM3, CHROMIUM_FLAGS, RecordingMock, _find_chromium, _poll, open_page
+from .test_desk import ARM3, RecordingMock, _poll, open_page
 
 FAST_SHOW = """\
 # keys far faster than the arm can go: a scrub across them must still keep every limit
@@ -133,19 +133,6 @@ def test_insert_takes_the_measured_or_the_commanded_pose(fast_show):
 
 
 # --- in the browser ------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def browser():
-    path, why = _find_chromium()
-    if path is None:
-        pytest.skip(f"no browser for the timeline's end-to-end test: {why}")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=path, headless=True, args=CHROMIUM_FLAGS)
-        yield b
-        b.close()
-
-
 @pytest.fixture
 def desk_without_shell(fast_show):
     """A desk on the mock with no 3-D shell: the timeline needs none, and software WebGL makes pages slow."""

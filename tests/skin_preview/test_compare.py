@@ -12,7 +12,7 @@ from skin_preview.compare import method_differences
 from skin_preview.shell import shell_for
 
 from .conftest import ARM3
-from .test_preview_cli import one_line_error, run
+from .cli import one_line_error, run
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,8 @@ from skin_preview.camera import FILL_HEIGHT, FILL_WIDTH, View, focus_bones, focu
 from skin_preview.render import puppet_forward
 from skin_preview.shell import shell_for
 
-from .test_preview_cli import ARM3, WAVE, one_line_error, run
+from .cli import one_line_error, run
+from .test_preview_cli import ARM3, WAVE
 from .test_studio import bbox, foam
 
 W, H = 160, 120

@@ -2,39 +2,21 @@
 
 from __future__ import annotations
 
-import argparse
 
 import numpy as np
 import pytest
 import yaml
 
-from controller.cli.preview import add_preview_parser, frame_times
-from controller.cli.weights import add_weights_parser
-from kinematics import ConfigError, load_rig
+from controller.cli.preview import frame_times
+from kinematics import load_rig
 from skin_preview import load_weights
 from skin_preview.shell import shell_for
 
 from ..kinematics.rigs import CONFIGS
+from .cli import one_line_error, run
 
 WAVE = CONFIGS / "shows" / "wave.yaml"
 ARM3 = CONFIGS / "rigs" / "arm3.yaml"
-
-
-def run(*argv) -> int:
-    """Parse and run like controller.cli.main, but let ConfigError through for the tests to read."""
-    parser = argparse.ArgumentParser(prog="puppetrig")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_preview_parser(sub)
-    add_weights_parser(sub)
-    args = parser.parse_args([str(a) for a in argv])
-    return args.func(args)
-
-
-def one_line_error(*argv) -> str:
-    with pytest.raises(ConfigError) as err:
-        run(*argv)
-    assert len(err.value.problems) == 1 and "\n" not in err.value.problems[0]
-    return err.value.problems[0]
 
 
 def test_png_frame_and_compare_double_width(gl, tmp_path, capsys):

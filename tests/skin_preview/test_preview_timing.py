@@ -18,7 +18,7 @@ import pytest
 
 from skin_preview.images import time_decimals
 
-from .test_preview_cli import one_line_error, run
+from .cli import one_line_error, run
 from ..kinematics.rigs import CONFIGS
 
 ROOT = Path(__file__).resolve().parents[2]

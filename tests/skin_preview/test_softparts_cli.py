@@ -2,38 +2,20 @@
 
 from __future__ import annotations
 
-import argparse
 
 import numpy as np
 import pytest
 import yaml
 
-from controller.cli.check import add_check_parser
 from controller.cli.strain import show_times
-from controller.cli.weights import add_weights_parser
-from kinematics import ConfigError, load_rig
+from kinematics import load_rig
 from skin_preview.heat import heat_weights
 from skin_preview.shell import shell_for
 
 from ..kinematics.rigs import CONFIGS
+from .cli import one_line_error, run
 
 ARM3 = CONFIGS / "rigs" / "arm3.yaml"
-
-
-def run(*argv) -> int:
-    parser = argparse.ArgumentParser(prog="puppetrig")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_check_parser(sub)
-    add_weights_parser(sub)
-    args = parser.parse_args([str(a) for a in argv])
-    return args.func(args)
-
-
-def one_line_error(*argv) -> str:
-    with pytest.raises(ConfigError) as err:
-        run(*argv)
-    assert len(err.value.problems) == 1 and "\n" not in err.value.problems[0]
-    return err.value.problems[0]
 
 
 def test_heat_weights_file_is_what_from_file_reads(tmp_path, capsys):

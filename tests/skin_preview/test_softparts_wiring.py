@@ -2,31 +2,20 @@
 
 from __future__ import annotations
 
-import argparse
 
 import numpy as np
 import pytest
 import yaml
 
-from controller.cli.check import add_check_parser
-from controller.cli.preview import add_preview_parser
 from kinematics import ConfigError, load_rig
 from skin_preview.heat import heat_weights
 from skin_preview.shell import shell_for
 from skin_preview.weights import blend_weights
 
 from ..kinematics.rigs import CONFIGS
+from .cli import run
 
 ARM3 = CONFIGS / "rigs" / "arm3.yaml"
-
-
-def run(*argv) -> int:
-    parser = argparse.ArgumentParser(prog="puppetrig")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_check_parser(sub)
-    add_preview_parser(sub)
-    args = parser.parse_args([str(a) for a in argv])
-    return args.func(args)
 
 
 def arm3_with(tmp_path, **shell) -> tuple:

@@ -2,29 +2,21 @@
 
 from __future__ import annotations
 
-import argparse
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from controller.cli.preview import add_preview_parser
 from kinematics import ConfigError, load_rig
 from skin_preview.render import RenderOptions, ShellRenderer, View, puppet_forward
 from skin_preview.shell import ShellMesh
 from skin_preview.strain_paint import StrainPaint, legend_text
 
 from ..kinematics.rigs import CONFIGS
+from .cli import run
 
 ARM3 = CONFIGS / "rigs" / "arm3.yaml"
 TWIST = CONFIGS / "shows" / "twist.yaml"
-
-
-def run(*argv) -> int:
-    parser = argparse.ArgumentParser(prog="puppetrig")
-    add_preview_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args([str(a) for a in argv])
-    return args.func(args)
 
 
 def reddish(im):
