@@ -38,12 +38,11 @@ from kinematics.files import write_atomic
 
 from controller.calibration.rig_text import backup_path
 from controller.live.show_file import ShowText, number_text
+from controller.live.teach import DEG_DECIMALS, TIME_DECIMALS  # the file's precision: teach writes keys so too
 from controller.show import Show, ShowSpec, _handle_problems, _track
 from controller.show_moves import Key, expand_cues, resolve_keys
 
 UNDO_STEPS = 200
-DEG_DECIMALS = 2
-TIME_DECIMALS = 6
 MATCH_RAD = 1e-9  # loaded back "equal": far below a servo tick (0.0015 rad) and above float noise
 #: What the interp menu offers: a label -> (interp, ease) written on the key; None leaves the field out.
 INTERP_CHOICES = {"track default": (None, None), "step": ("step", None), "linear": ("linear", None),
@@ -336,6 +335,11 @@ class Timeline:
         self.written, self.defaults = copy.deepcopy(written), dict(defaults)
 
 
+#: A key's absolute fields and their decimals, and the relative field written for each (`dt` for `t`, ...).
+_DECIMALS = {"t": TIME_DECIMALS, "deg": DEG_DECIMALS}
+_RELATIVE = {"dt": "t", "ddeg": "deg"}
+
+
 def written_fields(old: dict[str, str], key: TKey, prev: TKey | None) -> dict[str, str]:
     """A key's fields (name -> text) rewritten for `key`'s t, deg, interp and ease; unchanged values keep their text.
 
@@ -344,25 +348,20 @@ def written_fields(old: dict[str, str], key: TKey, prev: TKey | None) -> dict[st
     """
     fields: dict[str, str] = {}
     for name, text in old.items():
-        if name == "dt":
+        if name in _RELATIVE:
+            absolute = _RELATIVE[name]
+            value, decimals = getattr(key, absolute), _DECIMALS[absolute]
             if prev is None:
-                fields["t"] = number_text(key.t, TIME_DECIMALS)
+                fields[absolute] = number_text(value, decimals)
             else:
-                fields["dt"] = _same_or(text, key.t - prev.t, TIME_DECIMALS)
-        elif name == "t":
-            fields["t"] = _same_or(text, key.t, TIME_DECIMALS)
+                fields[name] = _same_or(text, value - getattr(prev, absolute), decimals)
+        elif name in _DECIMALS:
+            fields[name] = _same_or(text, getattr(key, name), _DECIMALS[name])
         elif name == "hold":
             if prev is not None and prev.deg == key.deg:
                 fields["hold"] = text
             else:
                 fields["deg"] = number_text(key.deg, DEG_DECIMALS)
-        elif name == "ddeg":
-            if prev is None:
-                fields["deg"] = number_text(key.deg, DEG_DECIMALS)
-            else:
-                fields["ddeg"] = _same_or(text, key.deg - prev.deg, DEG_DECIMALS)
-        elif name == "deg":
-            fields["deg"] = _same_or(text, key.deg, DEG_DECIMALS)
         elif name not in ("interp", "ease"):
             fields[name] = text
     if key.interp is not None:
