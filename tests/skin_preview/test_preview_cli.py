@@ -96,3 +96,15 @@ def test_weights_writes_a_loadable_file_that_from_file_reads(tmp_path, capsys):
     run("weights", ARM3, "--method", "nearest", "--out", tmp_path / "n.npz")
     assert np.all(load_weights(tmp_path / "n.npz")[1][:, 0] == 1.0)
     assert "unknown suffix" in one_line_error("weights", ARM3, "--out", tmp_path / "w.txt")
+
+
+def test_the_option_lists_the_parser_restates_are_skin_previews_own():
+    """`preview`'s parser spells out the weight methods and camera presets so that building it imports no
+    renderer or numba; they must be the ones skin_preview takes."""
+    from controller.cli import preview, weights
+    from skin_preview.camera import CAMERA_PRESETS
+    from skin_preview.shell import WEIGHT_METHODS
+
+    assert set(preview.WEIGHT_METHODS) == set(WEIGHT_METHODS)
+    assert set(preview.CAMERAS) == set(CAMERA_PRESETS)
+    assert set(weights.METHODS) == set(WEIGHT_METHODS) - {"from-file"}
