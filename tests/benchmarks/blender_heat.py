@@ -26,6 +26,7 @@ from pathlib import Path
 
 import bpy
 import numpy as np
+from blender_scene import shell_and_armature  # beside this script
 
 
 def build(data: Path, scale: float):
@@ -33,35 +34,7 @@ def build(data: Path, scale: float):
     faces = np.load(data / "faces.npy")
     heads, tails = np.load(data / "heads.npy") * scale, np.load(data / "tails.npy") * scale
     parents = np.load(data / "parents.npy")
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-
-    mesh = bpy.data.meshes.new("shell")
-    mesh.vertices.add(len(vertices))
-    mesh.vertices.foreach_set("co", vertices.astype(np.float32).ravel())
-    mesh.loops.add(faces.size)
-    mesh.loops.foreach_set("vertex_index", faces.astype(np.int32).ravel())
-    mesh.polygons.add(len(faces))
-    mesh.polygons.foreach_set("loop_start", np.arange(len(faces), dtype=np.int32) * 3)
-    mesh.update()
-    shell = bpy.data.objects.new("shell", mesh)
-    scene.collection.objects.link(shell)
-
-    armature = bpy.data.armatures.new("rig")
-    rig = bpy.data.objects.new("rig", armature)
-    scene.collection.objects.link(rig)
-    bpy.context.view_layer.objects.active = rig
-    bpy.ops.object.mode_set(mode="EDIT")
-    names = [f"b{j:03d}" for j in range(len(heads))]
-    bones = []
-    for name, head, tail in zip(names, heads, tails):
-        eb = armature.edit_bones.new(name)
-        eb.head, eb.tail, eb.roll = head.tolist(), tail.tolist(), 0.0
-        bones.append(eb)
-    for eb, parent in zip(bones, parents):
-        if parent >= 0:
-            eb.parent, eb.use_connect = bones[parent], False
-    bpy.ops.object.mode_set(mode="OBJECT")
+    shell, rig, names = shell_and_armature(vertices, faces, heads, tails, parents)
     return shell, rig, names, len(vertices)
 
 

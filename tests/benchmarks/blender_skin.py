@@ -28,6 +28,7 @@ from pathlib import Path
 
 import bpy
 import numpy as np
+from blender_scene import shell_and_armature  # beside this script
 from mathutils import Matrix
 
 
@@ -38,30 +39,7 @@ def build(data: Path):
     w = np.load(data / "bone_weights.npy")
     heads, tails = np.load(data / "heads.npy"), np.load(data / "tails.npy")
     S = np.load(data / "skinning.npy")
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-
-    mesh = bpy.data.meshes.new("shell")
-    mesh.vertices.add(len(vertices))
-    mesh.vertices.foreach_set("co", vertices.astype(np.float32).ravel())
-    mesh.loops.add(faces.size)
-    mesh.loops.foreach_set("vertex_index", faces.astype(np.int32).ravel())
-    mesh.polygons.add(len(faces))
-    mesh.polygons.foreach_set("loop_start", (np.arange(len(faces), dtype=np.int32) * faces.shape[1]))
-    mesh.update()
-    shell = bpy.data.objects.new("shell", mesh)
-    scene.collection.objects.link(shell)
-
-    armature = bpy.data.armatures.new("rig")
-    rig = bpy.data.objects.new("rig", armature)
-    scene.collection.objects.link(rig)
-    bpy.context.view_layer.objects.active = rig
-    bpy.ops.object.mode_set(mode="EDIT")
-    names = [f"b{j:03d}" for j in range(len(heads))]
-    for name, head, tail in zip(names, heads, tails):
-        eb = armature.edit_bones.new(name)
-        eb.head, eb.tail, eb.roll = head.tolist(), tail.tolist(), 0.0
-    bpy.ops.object.mode_set(mode="OBJECT")
+    shell, rig, names = shell_and_armature(vertices, faces, heads, tails)
 
     # Vertex groups, added per (bone, weight) value: one call for all vertices that share it.
     for j, name in enumerate(names):
@@ -78,7 +56,7 @@ def build(data: Path):
 
     basis = []
     for j, name in enumerate(names):
-        L = np.array(armature.bones[name].matrix_local)
+        L = np.array(rig.data.bones[name].matrix_local)
         B = np.linalg.inv(L) @ S[j] @ L
         basis.append(Matrix(B.tolist()))
         rig.pose.bones[name].matrix_basis = basis[-1]
